@@ -1,0 +1,64 @@
+"""The previous reward (and optionally the previous action) in the observation.
+
+SB3's ``predict()`` and ``evaluate_policy`` hand a policy only ``(observation, state,
+episode_start)``, so the reward reaches a reward-informed policy (TAD, the "w/ r" baselines,
+an RL2-style recurrent PPO) through the observation: a Dict with the original observation
+under ``"obs"`` and the reward of the last step under ``"prev_reward"``, zero after reset.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+OBS_KEY = "obs"
+REWARD_KEY = "prev_reward"
+ACTION_KEY = "prev_action"
+
+
+class RewardObservationWrapper(gym.Wrapper):
+    """Dict observation ``{"obs", "prev_reward"[, "prev_action"]}``; both are zero after reset.
+
+    :param env: the environment to wrap (any observation space; a Dict is nested under ``"obs"``)
+    :param include_action: also add the previous action (zeros after reset), as RL2 does
+    """
+
+    def __init__(self, env: gym.Env, include_action: bool = False) -> None:
+        super().__init__(env)
+        if is_reward_informed(env.observation_space):
+            raise ValueError("the environment's observation already holds 'prev_reward': do not wrap it twice")
+        self.include_action = include_action
+        members: dict[str, spaces.Space] = {
+            OBS_KEY: env.observation_space,
+            REWARD_KEY: spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32),
+        }
+        if include_action:
+            if not isinstance(env.action_space, spaces.Box):
+                raise TypeError(f"include_action needs a Box action space, got {env.action_space}")
+            members[ACTION_KEY] = spaces.Box(env.action_space.low, env.action_space.high, dtype=np.float32)
+        self.observation_space = spaces.Dict(members)
+
+    def _wrap(self, obs: Any, reward: float, action: np.ndarray | None) -> dict[str, Any]:
+        out = {OBS_KEY: obs, REWARD_KEY: np.array([reward], dtype=np.float32)}
+        if self.include_action:
+            shape = self.env.action_space.shape
+            out[ACTION_KEY] = np.zeros(shape, np.float32) if action is None else np.asarray(action, np.float32).reshape(shape)
+        return out
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self._wrap(obs, 0.0, None), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        clipped = np.clip(action, self.env.action_space.low, self.env.action_space.high) if self.include_action else None
+        return self._wrap(obs, float(reward), clipped), reward, terminated, truncated, info
+
+
+def is_reward_informed(env_or_space: Any) -> bool:
+    """Whether an env, VecEnv or observation space already carries the previous reward."""
+    space = getattr(env_or_space, "observation_space", env_or_space)
+    return isinstance(space, spaces.Dict) and REWARD_KEY in space.spaces
