@@ -28,9 +28,47 @@ __all__ = [
 # action_repeat), so no TimeLimit wrapper is registered.
 # --- dm_control-based ids (tad_envs/dmc.py) -------------------------------------------
 _DMC_IDS: dict[str, tuple[str, dict]] = {
+    "TadCheetahSpeed-v0": ("tad_envs.dmc:CheetahSpeedEnv", {}),
+    "TadCheetahSpeedB015-v0": ("tad_envs.dmc:CheetahSpeedEnv", {"width": 0.15}),
+    "TadCheetahSpeedB01-v0": ("tad_envs.dmc:CheetahSpeedEnv", {"width": 0.1}),
+    "TadCheetahSpeedSparse5-v0": ("tad_envs.dmc:CheetahSpeedEnv", {"reward_every": 5}),
+    "TadCheetahSpeedSparse10-v0": ("tad_envs.dmc:CheetahSpeedEnv", {"reward_every": 10}),
+    "TadPendulumAngle-v0": ("tad_envs.dmc:PendulumAngleEnv", {}),
+    "TadWalkerSpeed-v0": ("tad_envs.dmc:WalkerSpeedEnv", {}),
+    "TadCartpoleBalanceMix-v0": ("tad_envs.dmc:DMCMixEnv", {"members": ("cartpole_balance", "cartpole_balance_sparse")}),
+    "TadWalkerMix-v0": ("tad_envs.dmc:DMCMixEnv", {"members": ("walker_stand", "walker_walk", "walker_prostrate", "walker_flip")}),
+    "TadCheetahMix-v0": (
+        "tad_envs.dmc:DMCMixEnv",
+        {"members": ("cheetah_run", "cheetah_run_backward", "cheetah_flip", "cheetah_flip_backward")},
+    ),
+    "TadWalkerStandWalk-v0": ("tad_envs.dmc:DMCMixEnv", {"members": ("walker_stand", "walker_walk")}),
+    "TadWalkerWalkProstrate-v0": ("tad_envs.dmc:DMCMixEnv", {"members": ("walker_walk", "walker_prostrate")}),
+    "TadCheetahRunMass-v0": ("tad_envs.dmc:DMCMassEnv", {"member": "cheetah_run"}),
+    "TadWalkerWalkMass-v0": ("tad_envs.dmc:DMCMassEnv", {"member": "walker_walk"}),
+    "TadAcrobotCartpolePendulum-v0": (
+        "tad_envs.dmc:DMCMixEnv",
+        {
+            "members": (
+                "cartpole_balance",
+                "cartpole_balance_sparse",
+                "cartpole_swingup",
+                "cartpole_swingup_sparse",
+                "acrobot_swingup",
+                "acrobot_swingup_sparse",
+                "pendulum_swingup",
+            )
+        },
+    ),
+    "TadWalkerCheetahHopper-v0": (
+        "tad_envs.dmc:DMCMixEnv",
+        {"members": ("walker_prostrate", "walker_stand", "walker_walk", "cheetah_run", "hopper_stand", "hopper_hop")},
+    ),
 }
 # --- Gymnasium MuJoCo v5-based ids (tad_envs/mujoco.py) --------------------------------
 _MUJOCO_IDS: dict[str, tuple[str, dict]] = {
+    "TadHalfCheetahFwdBack-v0": ("tad_envs.mujoco:HalfCheetahFwdBackEnv", {}),
+    "TadHalfCheetahVel-v0": ("tad_envs.mujoco:HalfCheetahVelEnv", {}),
+    "TadHumanoidDirec2D-v0": ("tad_envs.mujoco:HumanoidDirec2DEnv", {}),
 }
 
 ENV_IDS: tuple[str, ...] = tuple(_DMC_IDS) + tuple(_MUJOCO_IDS)
