@@ -1,0 +1,265 @@
+"""TADPolicy: the world model, the actor and the critic, with a recurrent ``predict``.
+
+``predict(obs, state, episode_start, deterministic)`` carries the latent the way sb3-contrib's
+RecurrentPPO carries its LSTM state, so ``evaluate_policy`` and rl_zoo3's ``enjoy`` work unchanged.
+The state is a tuple of float32 arrays ``(h, s, prev_action, prev_reward)``:
+
+* ``h`` ``(n_envs, deter_size)`` and ``s`` ``(n_envs, stoch_size)``: the filtered RSSM state;
+* ``prev_action`` ``(n_envs, action_dim)``: the action returned last, in ``[-1, 1]`` (the RSSM input ``a_{t-1}``);
+* ``prev_reward`` ``(n_envs, 1)``: the ``"prev_reward"`` of the previous observation, i.e. the reward attached
+  to the previous latent, which the paper's Eq. 5 feeds to the GRU (``reward_input="gru"``).
+
+``state=None`` or ``episode_start[i]`` resets env ``i`` to zeros, as the world model does at ``is_first`` rows.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_tad.imagination import ReturnNormalizer
+from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, WorldModel, mlp
+
+RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+class Actor(nn.Module):
+    """Tanh-squashed diagonal Gaussian policy on the latent features (dreamer-pytorch's continuous actor).
+
+    :param feat_dim: latent feature size
+    :param action_dim: action size
+    :param hidden: MLP width
+    :param n_layers: hidden layers
+    :param min_std: std floor; ``max_std`` the ceiling (DreamerV3 bounds the std to ``[0.1, 1]``)
+    """
+
+    def __init__(self, feat_dim: int, action_dim: int, hidden: int, n_layers: int = 2, min_std: float = 0.1, max_std: float = 1.0) -> None:
+        super().__init__()
+        self.net = mlp(feat_dim, 2 * action_dim, hidden, n_layers)
+        self.min_std, self.max_std = min_std, max_std
+
+    def _stats(self, feat: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        mean, raw = self.net(feat).chunk(2, -1)
+        std = self.min_std + (self.max_std - self.min_std) * th.sigmoid(raw + 2.0)
+        return mean, std
+
+    def forward(self, feat: th.Tensor, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor]:
+        """Reparameterised action in ``(-1, 1)`` and its log-probability (tanh-corrected), shape ``(..., A)`` and ``(...)``."""
+        mean, std = self._stats(feat)
+        if deterministic:
+            action = th.tanh(mean)
+            return action, th.zeros(action.shape[:-1], device=action.device)
+        eps = th.randn_like(mean)
+        pre = mean + std * eps
+        action = th.tanh(pre)
+        log_prob = (-0.5 * eps**2 - th.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
+        # log|d tanh(u)/du| = 2 (log 2 - u - softplus(-2u)), numerically stable at saturation
+        log_prob = log_prob - (2.0 * (np.log(2.0) - pre - F.softplus(-2.0 * pre))).sum(-1)
+        return action, log_prob
+
+
+class TADPolicy(BasePolicy):
+    """World model + actor + critic (+ slow target critic) for :class:`sb3_tad.TAD`.
+
+    :param observation_space: a Dict space with ``"prev_reward"`` (TAD wraps envs itself)
+    :param action_space: a Box action space
+    :param lr_schedule: the world model's learning-rate schedule
+    :param n_tasks: number of training tasks (the ``"ce"`` head's classes)
+    :param task_param_dim: size of the task parameter vector (the ``"param"`` head's output)
+    :param task_loss: ``"ce"``, ``"sc"``, ``"param"`` or ``None`` (no task head)
+    :param reward_input: ``"gru"`` (paper, Eq. 5), ``"posterior"`` (authors' code) or ``"none"`` (Dreamer)
+    :param deter_size: GRU state size (128: a CPU-friendly size; dreamer-pytorch uses 200)
+    :param stoch_size: Gaussian latent size
+    :param hidden_size: MLP width of the world model, actor and critic (dreamer-pytorch: 200)
+    :param cnn_depth: depth multiplier of Dreamer's CNN (pixel keys only)
+    :param task_head_hidden: width of the task head's 3-layer MLP (``hidden_size`` when None)
+    :param task_embed_dim: embedding size of the ``"sc"`` head
+    :param actor_lr: actor learning rate
+    :param critic_lr: critic learning rate
+    :param optimizer_class: optimizer for all three parts
+    :param optimizer_kwargs: extra optimizer arguments (default ``eps=1e-5``)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        n_tasks: int = 1,
+        task_param_dim: int = 0,
+        task_loss: str | None = "ce",
+        reward_input: str = "gru",
+        deter_size: int = 128,
+        stoch_size: int = 32,
+        hidden_size: int = 128,
+        cnn_depth: int = 32,
+        task_head_hidden: int | None = None,
+        task_embed_dim: int = 32,
+        actor_lr: float = 1e-4,
+        critic_lr: float = 3e-4,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if optimizer_kwargs is None:
+            optimizer_kwargs = {"eps": 1e-5}
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=False,  # the world model scales pixels itself (x / 255 - 0.5)
+            squash_output=True,
+        )
+        if not isinstance(action_space, spaces.Box):
+            raise TypeError(f"TADPolicy needs a continuous (Box) action space, got {action_space}")
+        if task_loss not in TASK_LOSS_KINDS:
+            raise ValueError(f"task_loss must be one of {TASK_LOSS_KINDS}, got {task_loss!r}")
+        if reward_input not in REWARD_INPUTS:
+            raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
+        if task_loss == "param" and task_param_dim < 1:
+            raise ValueError("task_loss='param' needs task_param_dim >= 1 (the env's task_distribution.param_dim)")
+        self.n_tasks, self.task_param_dim = int(n_tasks), int(task_param_dim)
+        self.task_loss, self.reward_input = task_loss, reward_input
+        self.deter_size, self.stoch_size, self.hidden_size, self.cnn_depth = deter_size, stoch_size, hidden_size, cnn_depth
+        self.task_head_hidden, self.task_embed_dim = task_head_hidden, task_embed_dim
+        self.actor_lr, self.critic_lr = actor_lr, critic_lr
+        self.action_dim = int(np.prod(action_space.shape))
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        feat_dim = self.deter_size + self.stoch_size
+        head = None
+        if self.task_loss is not None:
+            out_dim = {"ce": self.n_tasks, "sc": self.task_embed_dim, "param": self.task_param_dim}[self.task_loss]
+            head = TaskHead(feat_dim, out_dim, hidden=self.task_head_hidden or self.hidden_size)
+        self.world_model = WorldModel(
+            self.observation_space,  # type: ignore[arg-type]
+            self.action_dim,
+            deter_size=self.deter_size,
+            stoch_size=self.stoch_size,
+            hidden_size=self.hidden_size,
+            cnn_depth=self.cnn_depth,
+            reward_input=self.reward_input,  # type: ignore[arg-type]
+            task_head=head,
+        )
+        self.actor = Actor(feat_dim, self.action_dim, self.hidden_size)
+        self.critic = mlp(feat_dim, 1, self.hidden_size, 2)
+        self.critic_target = mlp(feat_dim, 1, self.hidden_size, 2)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.return_normalizer = ReturnNormalizer()
+        self.wm_optimizer = self.optimizer_class(self.world_model.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.actor_optimizer = self.optimizer_class(self.actor.parameters(), lr=self.actor_lr, **self.optimizer_kwargs)
+        self.critic_optimizer = self.optimizer_class(self.critic.parameters(), lr=self.critic_lr, **self.optimizer_kwargs)
+        # SB3 code that looks for `policy.optimizer` (e.g. learning-rate logging) finds the world model's.
+        self.optimizer = self.wm_optimizer
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            n_tasks=self.n_tasks,
+            task_param_dim=self.task_param_dim,
+            task_loss=self.task_loss,
+            reward_input=self.reward_input,
+            deter_size=self.deter_size,
+            stoch_size=self.stoch_size,
+            hidden_size=self.hidden_size,
+            cnn_depth=self.cnn_depth,
+            task_head_hidden=self.task_head_hidden,
+            task_embed_dim=self.task_embed_dim,
+            actor_lr=self.actor_lr,
+            critic_lr=self.critic_lr,
+            optimizer_class=self.optimizer_class,
+            optimizer_kwargs=self.optimizer_kwargs,
+            lr_schedule=self._dummy_schedule,
+        )
+        return data
+
+    # ------------------------------------------------------------------ recurrent acting
+    def initial_state(self, n_envs: int) -> RecurrentState:
+        """Zeros: the state at an episode start."""
+        z = np.zeros
+        return (
+            z((n_envs, self.deter_size), np.float32),
+            z((n_envs, self.stoch_size), np.float32),
+            z((n_envs, self.action_dim), np.float32),
+            z((n_envs, 1), np.float32),
+        )
+
+    def _check_obs(self, observation: Any) -> None:
+        if not isinstance(observation, dict) or REWARD_KEY not in observation:
+            got = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
+            raise ValueError(
+                f"TAD's policy needs a Dict observation with the previous reward under {REWARD_KEY!r}, got {got}; "
+                "wrap evaluation envs with tad_envs.wrappers.RewardObservationWrapper (as TAD wraps its training env)"
+            )
+
+    @th.no_grad()
+    def step(
+        self,
+        observation: dict[str, np.ndarray],
+        state: RecurrentState | None,
+        episode_start: np.ndarray | None,
+        deterministic: bool,
+    ) -> tuple[np.ndarray, RecurrentState, bool]:
+        """One filtering step and an action in ``[-1, 1]``.
+
+        :return: the scaled action ``(n, A)``, the next state (its action slot holds that action) and whether the
+            observation was batched
+        """
+        self._check_obs(observation)
+        obs, vectorized = self.obs_to_tensor(observation)
+        n = obs[REWARD_KEY].shape[0]  # type: ignore[index]
+        if state is None:
+            state = self.initial_state(n)
+        if len(state) != 4 or state[0].shape != (n, self.deter_size):
+            raise ValueError(
+                f"state must be the tuple (h, s, prev_action, prev_reward) returned by predict() for {n} env(s); "
+                f"got {len(state)} arrays, the first of shape {getattr(state[0], 'shape', None)}"
+            )
+        deter, stoch, prev_action, prev_reward = (th.as_tensor(x, device=self.device).float() for x in state)
+        if episode_start is None:
+            episode_start = np.zeros(n, dtype=bool)
+        keep = 1.0 - th.as_tensor(np.asarray(episode_start, dtype=np.float32).reshape(n, 1), device=self.device)
+        deter, stoch, prev_action, prev_reward = deter * keep, stoch * keep, prev_action * keep, prev_reward * keep
+
+        wm = self.world_model
+        rssm = wm.rssm
+        reward_now = obs[REWARD_KEY].float().reshape(n, 1)  # type: ignore[index]
+        deter = rssm.gru_step(deter, stoch, rssm.img_inputs(prev_action, prev_reward))
+        embed = wm.encoder(obs, (n,))
+        mean, std = rssm.posterior(deter, rssm.post_inputs(embed, reward_now))
+        stoch = mean if deterministic else mean + std * th.randn_like(std)
+        action, _ = self.actor(wm.features(deter, stoch), deterministic=deterministic)
+        action_np = action.cpu().numpy().astype(np.float32)
+        new_state = (deter.cpu().numpy(), stoch.cpu().numpy(), action_np, reward_now.cpu().numpy())
+        return action_np, new_state, vectorized
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: dict[str, np.ndarray],
+        state: RecurrentState | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, RecurrentState]:
+        """Action (in the env's bounds) and the next recurrent state; see the module docstring for ``state``."""
+        self.set_training_mode(False)
+        scaled, state, vectorized = self.step(observation, state, episode_start, deterministic)
+        actions = self.unscale_action(scaled).reshape((-1, *self.action_space.shape))  # type: ignore[misc]
+        if not vectorized:
+            actions = actions.squeeze(axis=0)
+        return actions, state
+
+    def _predict(self, observation: Any, deterministic: bool = False) -> th.Tensor:
+        raise NotImplementedError("TADPolicy is recurrent: use predict(obs, state, episode_start, deterministic)")
+
+    def forward(self, *args: Any, **kwargs: Any) -> Any:
+        raise NotImplementedError("TADPolicy is recurrent: use predict(obs, state, episode_start, deterministic)")

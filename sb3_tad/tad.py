@@ -1,0 +1,577 @@
+"""Task Aware Dreamer (TAD) as an SB3 off-policy algorithm, with Dreamer and "Dreamer w/ r" as flag variants.
+
+One update (CleanRL-style, see :meth:`TAD.train`):
+
+1. sample ``batch_size`` sequences of ``seq_len`` rows, balanced over training tasks (the paper's M buffers);
+2. world model: reconstruction + reward + continue + KL (balanced, free nats) + ``task_loss_weight`` x task term;
+3. imagine ``imagination_horizon`` steps with the actor from ``imagination_batch`` random posterior states;
+4. actor: maximise lambda-returns (lambda 0.95, discount 0.99) by backpropagating through the dynamics
+   (dreamer-pytorch), returns divided by ``max(1, S)`` with ``S`` an EMA of their 5th-95th percentile range
+   (DreamerV3's return normalisation, so one set of defaults spans the suite's reward scales), plus entropy;
+5. critic: regress the symlog lambda-return computed with a slow (EMA) target critic (TD(lambda) target).
+
+Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step rewards about -3..+10):
+
+* sizes 128 deter / 32 stoch / 128 hidden (dreamer-pytorch: 200/30/200), batch 16 x 32, horizon 15 from 256
+  random posterior states, one update per 5 env steps: about 1 s per update on one loaded CPU thread;
+* scale robustness from DreamerV3: symlog vector inputs, symlog reward and critic regression, percentile return
+  normalisation (5th-95th, EMA 0.99, ``max(1, S)``), KL balancing 0.8 with 1 free nat on the posterior side;
+* learning rates 6e-4 (world model, Dreamer), 2e-4 (actor), 3e-4 (critic), Adam eps 1e-5, clip 100;
+* the continue head sets imagined discounts only once a true termination has been stored (the suite's ids
+  only truncate; an imperfect continue head would let negative-reward tasks "gain" from predicted endings);
+* exploration: actions sampled from the actor (``exploration_noise`` adds dreamer-pytorch's Gaussian noise).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any, ClassVar, TypeVar
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+from stable_baselines3.common.vec_env.patch_gym import _patch_env
+
+from sb3_tad.buffers import TaskSequenceReplayBuffer
+from sb3_tad.imagination import lambda_return
+from sb3_tad.policies import TADPolicy
+from sb3_tad.task_losses import TASK_LOSS_KINDS, task_loss
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, observation_layout, symexp, symlog
+from tad_envs.wrappers import OBS_KEY, RewardObservationWrapper, is_reward_informed
+
+SelfTAD = TypeVar("SelfTAD", bound="TAD")
+
+
+class VecRewardObservation(VecEnvWrapper):
+    """VecEnv version of :class:`tad_envs.wrappers.RewardObservationWrapper` (previous reward, 0 after reset).
+
+    A Box observation goes under ``"obs"``; the keys of a Dict observation stay at the top level (SB3 does not
+    support nested Dict spaces). ``terminal_observation`` in ``infos`` gets the reward of the final step.
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        inner = venv.observation_space
+        reward_space = spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32)
+        if isinstance(inner, spaces.Dict):
+            members = dict(inner.spaces)
+        else:
+            members = {OBS_KEY: inner}
+        members[REWARD_KEY] = reward_space
+        super().__init__(venv, observation_space=spaces.Dict(members))
+
+    def _wrap(self, obs: Any, rewards: np.ndarray) -> dict[str, np.ndarray]:
+        out = dict(obs) if isinstance(obs, dict) else {OBS_KEY: obs}
+        out[REWARD_KEY] = np.asarray(rewards, dtype=np.float32).reshape(-1, 1)
+        return out
+
+    def reset(self) -> dict[str, np.ndarray]:
+        return self._wrap(self.venv.reset(), np.zeros(self.num_envs))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        shown = np.where(dones, 0.0, rewards)  # done envs already show the next episode's first observation
+        for i in np.flatnonzero(dones):
+            terminal = infos[i].get("terminal_observation")
+            if terminal is not None:
+                wrapped = dict(terminal) if isinstance(terminal, dict) else {OBS_KEY: terminal}
+                wrapped[REWARD_KEY] = np.array([rewards[i]], dtype=np.float32)
+                infos[i]["terminal_observation"] = wrapped
+        return self._wrap(obs, shown), rewards, dones, infos
+
+
+def _task_distribution(env: VecEnv) -> Any:
+    try:
+        return env.get_attr("task_distribution", indices=[0])[0]
+    except AttributeError:
+        return None
+
+
+class TAD(OffPolicyAlgorithm):
+    """Task Aware Dreamer: a reward-informed Dreamer whose latent is trained to recognise the task.
+
+    Variants are flags: ``task_loss`` (``"ce"`` TAD-CE, ``"sc"`` TAD-SC, ``"param"`` TAD-Continuous, ``None``)
+    and ``reward_input`` (``"gru"`` the paper's Eq. 5, ``"posterior"`` the authors' code, ``"none"``);
+    :class:`Dreamer` and :class:`DreamerWithReward` are this class with other defaults.
+
+    :param policy: ``"MultiInputPolicy"`` (aliases ``"MlpPolicy"``, ``"CnnPolicy"``; the encoder follows the
+        observation space) or a policy class. An env id as the only argument (``TAD("TadCheetahSpeed-v0")``) works too.
+    :param env: env id, gymnasium env or VecEnv (``n_envs >= 1``); the previous-reward wrapper is added when missing
+    :param learning_rate: world-model learning rate (or schedule)
+    :param buffer_size: replay rows in total (split evenly over the envs)
+    :param learning_starts: random-action steps before the first update
+    :param batch_size: sequences per update (spread evenly over training tasks)
+    :param seq_len: rows per sequence
+    :param tau: EMA rate of the slow target critic per update
+    :param gamma: discount of imagined returns
+    :param lambda_: TD(lambda) parameter of imagined returns
+    :param train_freq: update every ``train_freq`` env steps (SB3 semantics, int or ``(n, "step"|"episode")``)
+    :param gradient_steps: updates per ``train_freq`` (``-1``: as many as env steps collected)
+    :param imagination_horizon: imagined steps per start state
+    :param imagination_batch: posterior states (drawn at random from the batch) that start imagination
+    :param task_loss: task term kind: ``"ce"``, ``"sc"``, ``"param"`` or ``None``
+    :param task_loss_weight: weight of the task term in the world-model loss
+    :param sc_temperature: temperature of the supervised contrastive loss (0.1 in the paper)
+    :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"``
+    :param free_nats: free nats of each KL part (per step)
+    :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing; 0.5 = plain KL)
+    :param kl_scale: KL weight
+    :param actor_lr: actor learning rate
+    :param critic_lr: critic learning rate
+    :param actor_entropy: entropy bonus weight (returns are normalised, so this is scale-free)
+    :param grad_clip: gradient-norm clip of all three optimisers
+    :param exploration_noise: std of Gaussian noise added to sampled actions while collecting (0: sampling only)
+    :param n_tasks: number of training tasks; inferred from ``env.unwrapped.task_distribution`` when None
+    :param task_param_dim: task vector size; inferred from the task distribution when None
+    :param action_noise: SB3 action noise added while collecting (in ``[-1, 1]`` units)
+    :param replay_buffer_kwargs: extra arguments of :class:`sb3_tad.buffers.TaskSequenceReplayBuffer`
+    :param policy_kwargs: :class:`sb3_tad.policies.TADPolicy` arguments (``deter_size``, ``stoch_size``,
+        ``hidden_size``, ``cnn_depth``, ``task_head_hidden``, ``task_embed_dim``, ...)
+    :param stats_window_size: episodes averaged in ``rollout/`` logs
+    :param tensorboard_log: tensorboard log folder
+    :param verbose: 0, 1 or 2
+    :param seed: seed of python, numpy, torch, the env and the action space
+    :param device: torch device
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MultiInputPolicy": TADPolicy,
+        "MlpPolicy": TADPolicy,
+        "CnnPolicy": TADPolicy,
+        "TADPolicy": TADPolicy,
+    }
+    policy: TADPolicy
+    replay_buffer: TaskSequenceReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[TADPolicy] = "MultiInputPolicy",
+        env: GymEnv | str | None = None,
+        learning_rate: float | Schedule = 6e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 16,
+        seq_len: int = 32,
+        tau: float = 0.02,
+        gamma: float = 0.99,
+        lambda_: float = 0.95,
+        train_freq: int | tuple[int, str] = 5,
+        gradient_steps: int = 1,
+        imagination_horizon: int = 15,
+        imagination_batch: int = 256,
+        task_loss: str | None = "ce",
+        task_loss_weight: float = 1.0,
+        sc_temperature: float = 0.1,
+        reward_input: str = "gru",
+        free_nats: float = 1.0,
+        kl_balance: float = 0.8,
+        kl_scale: float = 1.0,
+        actor_lr: float = 2e-4,
+        critic_lr: float = 3e-4,
+        actor_entropy: float = 3e-4,
+        grad_clip: float = 100.0,
+        exploration_noise: float = 0.0,
+        n_tasks: int | None = None,
+        task_param_dim: int | None = None,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        # `TAD("TadCheetahSpeed-v0")`: a registered env id in the policy slot, no env.
+        if env is None and isinstance(policy, str) and policy not in self.policy_aliases and policy in gym.registry:
+            policy, env = "MultiInputPolicy", policy
+        if isinstance(policy, str):
+            # Resolve the alias here: SB3 refuses the names "MlpPolicy"/"CnnPolicy" on Dict spaces, but TAD's
+            # single policy picks its encoders from the (always Dict) observation space.
+            policy = self._get_policy_from_name(policy)
+        if task_loss not in TASK_LOSS_KINDS:
+            raise ValueError(f"task_loss must be one of {TASK_LOSS_KINDS}, got {task_loss!r}")
+        if reward_input not in REWARD_INPUTS:
+            raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
+        for name, value in (("seq_len", seq_len), ("batch_size", batch_size), ("imagination_horizon", imagination_horizon), ("imagination_batch", imagination_batch)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=TaskSequenceReplayBuffer,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            support_multi_env=True,
+            sde_support=False,
+            supported_action_spaces=None,  # checked below with a clearer message
+        )
+        self.seq_len = int(seq_len)
+        self.lambda_ = lambda_
+        self.imagination_horizon = int(imagination_horizon)
+        self.imagination_batch = int(imagination_batch)
+        self.task_loss = task_loss
+        self.task_loss_weight = task_loss_weight
+        self.sc_temperature = sc_temperature
+        self.reward_input = reward_input
+        self.free_nats = free_nats
+        self.kl_balance = kl_balance
+        self.kl_scale = kl_scale
+        self.actor_lr = actor_lr
+        self.critic_lr = critic_lr
+        self.actor_entropy = actor_entropy
+        self.grad_clip = grad_clip
+        self.exploration_noise = exploration_noise
+        self.n_tasks = n_tasks
+        self.task_param_dim = task_param_dim
+        self._last_carry: tuple[np.ndarray, ...] | None = None
+        self._seen_terminal = False  # whether replay holds a true termination (then imagination uses the continue head)
+
+        if self.env is not None:
+            self._check_env(self.env)
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ env handling
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        """SB3's wrapping, plus the previous-reward observation when the env lacks it."""
+        if not isinstance(env, VecEnv):
+            env = _patch_env(env)
+            if monitor_wrapper and not is_wrapped(env, Monitor):
+                env = Monitor(env)  # below the reward wrapper: it records the env's own returns
+            if not is_reward_informed(env) and not isinstance(env.observation_space, spaces.Dict):
+                if verbose >= 1:
+                    print("Wrapping the env with a `RewardObservationWrapper`")
+                env = RewardObservationWrapper(env)
+        env = BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
+        if not is_reward_informed(env):
+            # VecEnvs, and Dict observations (their keys stay at the top level: SB3 refuses nested Dicts)
+            if verbose >= 1:
+                print("Wrapping the env with a `VecRewardObservation`")
+            env = VecRewardObservation(env)
+        return env
+
+    def _check_env(self, env: VecEnv) -> None:
+        if not isinstance(self.action_space, spaces.Box):
+            raise TypeError(
+                f"{type(self).__name__} supports only continuous (Box) action spaces, got {self.action_space}: the actor "
+                "is trained by backpropagating returns through the learned dynamics, which needs continuous actions"
+            )
+        observation_layout(self.observation_space)  # raises on spaces the world model cannot encode
+        dist = _task_distribution(env)
+        if self.n_tasks is None:
+            self.n_tasks = int(dist.n_train) if dist is not None else 1
+        if self.task_param_dim is None:
+            self.task_param_dim = int(dist.param_dim) if dist is not None else 0
+        if self.task_loss is not None and dist is None and self.n_tasks <= 1:
+            raise ValueError(
+                f"task_loss={self.task_loss!r} needs task labels from info['task_id'] (a tad_envs task distribution), "
+                "but the env has no `task_distribution`; use task_loss=None (Dreamer), a tad_envs env, or pass n_tasks "
+                "(and task_param_dim) for an env whose infos carry 'task_id' (and 'task_vector')"
+            )
+        if self.task_loss == "param" and self.task_param_dim < 1:
+            raise ValueError("task_loss='param' needs a task parameter vector (task_param_dim >= 1, info['task_vector'])")
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        assert self.n_tasks is not None and self.task_param_dim is not None, "n_tasks is set when an env is given"
+        buffer_kwargs = dict(self.replay_buffer_kwargs)
+        buffer_kwargs.setdefault("n_tasks", self.n_tasks)
+        # Only TAD-Continuous reads task vectors; other variants need not find them in infos.
+        buffer_kwargs.setdefault("task_param_dim", self.task_param_dim if self.task_loss == "param" else 0)
+        self.replay_buffer = TaskSequenceReplayBuffer(
+            self.buffer_size,
+            self.observation_space,
+            self.action_space,
+            device=self.device,
+            n_envs=self.n_envs,
+            optimize_memory_usage=False,
+            **buffer_kwargs,
+        )
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space,
+            self.action_space,
+            self.lr_schedule,
+            n_tasks=self.n_tasks,
+            task_param_dim=self.task_param_dim,
+            task_loss=self.task_loss,
+            reward_input=self.reward_input,
+            actor_lr=self.actor_lr,
+            critic_lr=self.critic_lr,
+            **self.policy_kwargs,
+        )
+        self.policy = self.policy.to(self.device)
+        self._convert_train_freq()
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_last_carry"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.wm_optimizer", "policy.actor_optimizer", "policy.critic_optimizer"], []
+
+    # ------------------------------------------------------------------ collection
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ):
+        out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self._last_carry is None or self._last_carry[0].shape[0] != self.n_envs:
+            self._last_carry = self.policy.initial_state(self.n_envs)
+            self._last_episode_starts = np.ones(self.n_envs, dtype=bool)
+        return out
+
+    def _sample_action(
+        self,
+        learning_starts: int,
+        action_noise: ActionNoise | None = None,
+        n_envs: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Filter the latent with the new observation, then act: random while warming up, else the sampled actor.
+
+        The latent is filtered during warm-up too, with the random action written into the carry, so it is
+        consistent when the actor takes over mid-episode.
+        """
+        assert self._last_obs is not None, "self._last_obs was not set"
+        scaled, carry, _ = self.policy.step(
+            self._last_obs, self._last_carry, self._last_episode_starts, deterministic=False  # type: ignore[arg-type]
+        )
+        if not np.all(np.isfinite(scaled)):
+            raise RuntimeError(
+                f"{type(self).__name__}'s policy produced a non-finite action at step {self.num_timesteps}; "
+                "check the env's observations and rewards for inf/nan"
+            )
+        if self.num_timesteps < learning_starts:
+            scaled = self.policy.scale_action(np.array([self.action_space.sample() for _ in range(n_envs)]))
+        elif self.exploration_noise > 0:
+            scaled = scaled + self.exploration_noise * np.random.randn(*scaled.shape)
+        if action_noise is not None:
+            scaled = scaled + action_noise()
+        scaled = np.clip(scaled, -1.0, 1.0).astype(np.float32).reshape(n_envs, -1)
+        self._last_carry = (carry[0], carry[1], scaled, carry[3])
+        return self.policy.unscale_action(scaled), scaled
+
+    def _store_transition(
+        self,
+        replay_buffer: TaskSequenceReplayBuffer,  # type: ignore[override]
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        if self.task_loss is not None:
+            for i, info in enumerate(infos):
+                if "task_id" not in info:
+                    raise ValueError(
+                        f"task_loss={self.task_loss!r} needs info['task_id'] on every step, but env {i}'s info has none "
+                        f"(keys: {sorted(info)}); use a tad_envs task distribution or task_loss=None"
+                    )
+        for done, info in zip(dones, infos):
+            if done and not info.get("TimeLimit.truncated", False):
+                self._seen_terminal = True
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[arg-type]
+        self._last_episode_starts = np.asarray(dones, dtype=bool).copy()
+
+    # ------------------------------------------------------------------ training
+    def _check_finite(self, part: str, values: dict[str, th.Tensor]) -> None:
+        for name, value in values.items():
+            if not bool(th.isfinite(value).all()):
+                raise RuntimeError(
+                    f"{type(self).__name__} {part} loss {name!r} became non-finite ({float(value.detach())}) at update "
+                    f"{self._n_updates}; lower the learning rates or check the env's observations and rewards"
+                )
+
+    def train(self, gradient_steps: int, batch_size: int) -> None:
+        """``gradient_steps`` updates of the world model, then the actor and critic in imagination."""
+        if int(self.replay_buffer.valid_starts_per_task(self.seq_len).sum()) == 0:
+            return  # no env stream holds a whole sequence yet
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.wm_optimizer)
+        logs: dict[str, list[float]] = defaultdict(list)
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, self.seq_len)
+            start_feat, start_reward = self._train_world_model(data, logs)
+            self._train_behavior(start_feat, start_reward, logs)
+            self._n_updates += 1
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    def _train_world_model(self, data: Any, logs: dict[str, list[float]]) -> tuple[th.Tensor, th.Tensor]:
+        """One world-model step; returns the detached posterior features and their rewards (imagination starts)."""
+        policy = self.policy
+        wm = policy.world_model
+        out = wm.loss(
+            data.observations,
+            data.actions,
+            data.rewards,
+            data.is_first,
+            data.is_terminal,
+            free_nats=self.free_nats,
+            kl_balance=self.kl_balance,
+            kl_scale=self.kl_scale,
+        )
+        feat = wm.features(out.states.deter, out.states.stoch)
+        terms = dict(out.terms)
+        total = out.total
+        if self.task_loss is not None:
+            assert wm.task_head is not None
+            t_loss, t_metrics = task_loss(
+                self.task_loss, wm.task_head(feat), data.task_id, data.task_params, temperature=self.sc_temperature
+            )
+            terms["task"] = t_loss
+            total = total + self.task_loss_weight * t_loss
+            if "task_accuracy" in t_metrics:
+                logs["task_accuracy"].append(t_metrics["task_accuracy"])
+        terms["world_model"] = total
+        self._check_finite("world-model", terms)
+
+        policy.wm_optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        th.nn.utils.clip_grad_norm_(wm.parameters(), self.grad_clip)
+        policy.wm_optimizer.step()
+
+        logs["world_model_loss"].append(float(total.detach()))
+        logs["recon_loss"].append(float(terms["recon"].detach()))
+        logs["reward_loss"].append(float(terms["reward"].detach()))
+        logs["continue_loss"].append(float(terms["continue"].detach()))
+        logs["kl_loss"].append(float(terms["kl"].detach()))
+        logs["kl"].append(out.metrics["kl"])
+        logs["task_loss"].append(float(terms["task"].detach()) if "task" in terms else 0.0)
+        return feat.detach().reshape(-1, feat.shape[-1]), data.rewards.reshape(-1).float()
+
+    def _train_behavior(self, start_feat: th.Tensor, start_reward: th.Tensor, logs: dict[str, list[float]]) -> None:
+        """Imagine from random posterior states; update the actor (dynamics backprop) and the critic (TD(lambda))."""
+        policy = self.policy
+        wm, actor = policy.world_model, policy.actor
+        rssm = wm.rssm
+        n = min(self.imagination_batch, start_feat.shape[0])
+        idx = th.randperm(start_feat.shape[0], device=start_feat.device)[:n]
+        feat = start_feat[idx]
+        deter, stoch = feat[:, : rssm.deter_size], feat[:, rssm.deter_size :]
+        attached_reward = start_reward[idx].unsqueeze(-1)  # the reward attached to each start latent (row reward)
+        horizon = self.imagination_horizon
+        gru_reward = self.reward_input == "gru"
+
+        wm.requires_grad_(False)  # gradients flow through the dynamics into the actor, not into the model
+        try:
+            feats = [feat]
+            log_probs = []
+            noise = th.randn(horizon, n, rssm.stoch_size, device=feat.device)
+            for k in range(horizon):
+                action, log_prob = actor(feats[-1])
+                deter = rssm.gru_step(deter, stoch, rssm.img_inputs(action, attached_reward if gru_reward else None))
+                mean, std = rssm.prior(deter)
+                stoch = mean + std * noise[k]
+                feats.append(wm.features(deter, stoch))
+                log_probs.append(log_prob)
+                if gru_reward:
+                    attached_reward = wm.predict_reward(feats[-1]).detach().unsqueeze(-1)
+            traj = th.stack(feats)  # (H + 1, n, F): one stack, not a concatenation per step
+            rewards = wm.predict_reward(traj)
+            # Until a true termination has been seen, the continue head's target was always 1; using its imperfect
+            # output would let negative-reward tasks "gain" by steering towards predicted termination.
+            cont = wm.continue_prob(traj) if self._seen_terminal else th.ones_like(rewards)
+            discounts = self.gamma * cont
+            values = symexp(policy.critic_target(traj).squeeze(-1))
+        finally:
+            wm.requires_grad_(True)
+        returns = lambda_return(rewards, values, discounts, self.lambda_)  # (H, n)
+        with th.no_grad():
+            # weight of step k: the probability of still being alive there (1 at the start state)
+            weights = th.cumprod(th.cat([th.ones_like(cont[:1]), cont[1:-1]], 0), 0)
+        policy.return_normalizer.update(returns)
+        scale = policy.return_normalizer.scale
+        entropy = -th.stack(log_probs)  # (H, n) sample estimate of the tanh-Gaussian entropy
+        actor_loss = -(weights * (returns / scale + self.actor_entropy * entropy)).mean()
+
+        value_pred = policy.critic(traj[:-1].detach()).squeeze(-1)
+        critic_loss = 0.5 * (weights * (value_pred - symlog(returns.detach())) ** 2).mean()
+        self._check_finite("behavior", {"actor": actor_loss, "critic": critic_loss})
+
+        policy.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        th.nn.utils.clip_grad_norm_(actor.parameters(), self.grad_clip)
+        policy.actor_optimizer.step()
+        policy.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        th.nn.utils.clip_grad_norm_(policy.critic.parameters(), self.grad_clip)
+        policy.critic_optimizer.step()
+        polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
+
+        logs["actor_loss"].append(float(actor_loss.detach()))
+        logs["critic_loss"].append(float(critic_loss.detach()))
+        logs["imagined_return"].append(float(returns.detach().mean()))
+        logs["imagined_reward"].append(float(rewards.detach()[1:].mean()))
+        logs["return_scale"].append(float(scale))
+        logs["actor_entropy"].append(float(entropy.detach().mean()))
+
+    def learn(
+        self: SelfTAD,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfTAD:
+        """SB3's ``learn``; the tensorboard run is named after the class (``TAD``, ``Dreamer``, ...) by default."""
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name or type(self).__name__,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+
+class Dreamer(TAD):
+    """Dreamer: :class:`TAD` without the task term and without reward input (the reward is only a target).
+
+    Takes every :class:`TAD` argument; only the defaults of ``task_loss`` and ``reward_input`` differ.
+    """
+
+    def __init__(self, policy: str | type[TADPolicy] = "MultiInputPolicy", env: GymEnv | str | None = None, task_loss: str | None = None, reward_input: str = "none", **kwargs: Any) -> None:
+        super().__init__(policy, env, task_loss=task_loss, reward_input=reward_input, **kwargs)
+
+
+class DreamerWithReward(TAD):
+    """"Dreamer w/ r": the previous reward into the GRU (the paper's Eq. 5), no task term.
+
+    Takes every :class:`TAD` argument; only the defaults of ``task_loss`` and ``reward_input`` differ.
+    """
+
+    def __init__(self, policy: str | type[TADPolicy] = "MultiInputPolicy", env: GymEnv | str | None = None, task_loss: str | None = None, reward_input: str = "gru", **kwargs: Any) -> None:
+        super().__init__(policy, env, task_loss=task_loss, reward_input=reward_input, **kwargs)

@@ -1,0 +1,464 @@
+"""The reward-informed world model: encoders, a Gaussian RSSM with an optional reward input, decoders and heads.
+
+Row convention (DreamerV3, shared with :mod:`sb3_tad.buffers`): row ``t`` of a sequence holds
+``(o_t, a_{t-1}, r_{t-1})`` where ``r_{t-1}`` is the reward received on arriving at ``o_t``
+(``rewards[:, t]``) and ``a_{t-1}`` the action that led there; both are zero at ``is_first``.
+
+Reward input (``reward_input``):
+
+* ``"gru"`` -- the paper's Eq. 5, ``h_t = f(h_{t-1}, s_{t-1}, a_{t-1}, r_{t-1})``. In PlaNet's notation
+  the reward model is ``p(r_t | s_t)``, so ``r_{t-1}`` is the reward *attached to the previous latent*
+  ``s_{t-1}``: in rows that is ``rewards[:, t - 1]``, one row back. The reward head at step ``t``
+  predicts ``rewards[:, t]``, so it never sees its own target; the policy's recurrent state carries the
+  reward of the previous call for the same reason.
+* ``"posterior"`` -- the authors' public code: ``q(s_t | h_t, o_t, r_t)`` with ``r_t = rewards[:, t]``;
+  the prior must then predict the reward-relevant part of ``s_t`` without it.
+* ``"none"`` -- plain Dreamer: the reward is only a prediction target.
+
+The observation's ``"prev_reward"`` and ``"prev_action"`` keys are never encoded: the reward reaches the
+model only through the route chosen above, and the action is already an RSSM input.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+from torch import nn
+from torch.nn import functional as F
+
+try:  # the lead's wrapper module defines the key names; keep a fallback so this file imports alone
+    from tad_envs.wrappers import ACTION_KEY, REWARD_KEY
+except ImportError:  # pragma: no cover
+    REWARD_KEY, ACTION_KEY = "prev_reward", "prev_action"
+
+RewardInput = Literal["gru", "posterior", "none"]
+REWARD_INPUTS = ("gru", "posterior", "none")
+
+
+def symlog(x: th.Tensor) -> th.Tensor:
+    """DreamerV3's ``sign(x) log(1 + |x|)``: compresses large magnitudes, identity-like near 0."""
+    return th.sign(x) * th.log1p(th.abs(x))
+
+
+def symexp(x: th.Tensor) -> th.Tensor:
+    """Inverse of :func:`symlog`."""
+    return th.sign(x) * th.expm1(th.abs(x))
+
+
+def mlp(in_dim: int, out_dim: int, hidden: int, n_layers: int, act: type[nn.Module] = nn.ELU) -> nn.Sequential:
+    """``n_layers`` hidden layers of width ``hidden`` then a linear output."""
+    layers: list[nn.Module] = []
+    dim = in_dim
+    for _ in range(n_layers):
+        layers += [nn.Linear(dim, hidden), act()]
+        dim = hidden
+    layers.append(nn.Linear(dim, out_dim))
+    return nn.Sequential(*layers)
+
+
+def gaussian_kl(mean_q: th.Tensor, std_q: th.Tensor, mean_p: th.Tensor, std_p: th.Tensor) -> th.Tensor:
+    """``KL(q || p)`` of diagonal Gaussians, summed over the last dim (closed form; no distribution objects)."""
+    var_ratio = (std_q / std_p) ** 2
+    t1 = ((mean_q - mean_p) / std_p) ** 2
+    return 0.5 * (var_ratio + t1 - 1.0 - th.log(var_ratio)).sum(-1)
+
+
+# --------------------------------------------------------------------------- observation spaces
+class ObsLayout(NamedTuple):
+    """Which keys of a Dict observation are images and which are (flattened) vectors."""
+
+    image_keys: tuple[str, ...]
+    vector_keys: tuple[str, ...]
+    vector_dim: int
+
+
+def observation_layout(observation_space: spaces.Space) -> ObsLayout:
+    """Split a Dict observation space into image keys (Dreamer CNN) and vector keys (MLP).
+
+    :raises TypeError: if the space is not a Dict of Box spaces
+    :raises ValueError: if an image is not 64x64 (the size of Dreamer's CNN) or nothing is left to encode
+    """
+    if not isinstance(observation_space, spaces.Dict):
+        raise TypeError(
+            f"TAD needs a Dict observation with the previous reward under {REWARD_KEY!r}, got {observation_space}; "
+            "wrap the env with tad_envs.wrappers.RewardObservationWrapper (TAD does this itself for envs it creates)"
+        )
+    image_keys, vector_keys, vector_dim = [], [], 0
+    for key, space in observation_space.spaces.items():
+        if key in (REWARD_KEY, ACTION_KEY):
+            continue
+        if not isinstance(space, spaces.Box):
+            raise TypeError(
+                f"TAD cannot encode observation key {key!r} of type {type(space).__name__} ({space}): "
+                "only Box observations (state vectors or 64x64 images) are supported"
+            )
+        if is_image_space(space, check_channels=False, normalized_image=False) and len(space.shape) == 3:
+            hw = space.shape[1:] if is_image_space_channels_first(space) else space.shape[:2]
+            if tuple(hw) != (64, 64):
+                raise ValueError(
+                    f"TAD's CNN encoder (Dreamer's) needs 64x64 images, observation key {key!r} has shape {space.shape}"
+                )
+            image_keys.append(key)
+        else:
+            if len(space.shape) > 2:
+                raise ValueError(
+                    f"TAD cannot encode observation key {key!r} with shape {space.shape}: it is neither a state "
+                    "vector nor a uint8 64x64 image"
+                )
+            vector_keys.append(key)
+            vector_dim += int(np.prod(space.shape))
+    if not image_keys and not vector_keys:
+        raise ValueError("the observation space holds nothing to encode besides the reward/action keys")
+    return ObsLayout(tuple(image_keys), tuple(vector_keys), vector_dim)
+
+
+def _channels_first(space: spaces.Box) -> tuple[int, int, int]:
+    shape = space.shape
+    return tuple(shape) if is_image_space_channels_first(space) else (shape[2], shape[0], shape[1])  # type: ignore[return-value]
+
+
+class ConvEncoder(nn.Module):
+    """Dreamer's 64x64 encoder: 4 convolutions, kernel 4, stride 2, depth ``d, 2d, 4d, 8d``; output ``32 d``."""
+
+    def __init__(self, in_channels: int, depth: int = 32) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(in_channels, depth, 4, 2), nn.ReLU(),
+            nn.Conv2d(depth, 2 * depth, 4, 2), nn.ReLU(),
+            nn.Conv2d(2 * depth, 4 * depth, 4, 2), nn.ReLU(),
+            nn.Conv2d(4 * depth, 8 * depth, 4, 2), nn.ReLU(),
+            nn.Flatten(),
+        )  # fmt: skip
+        self.out_dim = 8 * depth * 2 * 2
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return self.net(x)
+
+
+class ConvDecoder(nn.Module):
+    """Dreamer's 64x64 decoder: dense to ``32 d`` then transposed convolutions with kernels 5, 5, 6, 6."""
+
+    def __init__(self, feat_dim: int, out_channels: int, depth: int = 32) -> None:
+        super().__init__()
+        self.embed = nn.Linear(feat_dim, 32 * depth)
+        self.net = nn.Sequential(
+            nn.ConvTranspose2d(32 * depth, 4 * depth, 5, 2), nn.ReLU(),
+            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, 2), nn.ReLU(),
+            nn.ConvTranspose2d(2 * depth, depth, 6, 2), nn.ReLU(),
+            nn.ConvTranspose2d(depth, out_channels, 6, 2),
+        )  # fmt: skip
+
+    def forward(self, feat: th.Tensor) -> th.Tensor:
+        x = self.embed(feat)
+        return self.net(x.reshape(-1, x.shape[-1], 1, 1))
+
+
+class MultiEncoder(nn.Module):
+    """Encodes every image key with its own CNN and all vector keys together with an MLP (symlog inputs)."""
+
+    def __init__(self, observation_space: spaces.Dict, hidden: int, cnn_depth: int) -> None:
+        super().__init__()
+        self.layout = observation_layout(observation_space)
+        self.spaces = observation_space.spaces
+        self.cnns = nn.ModuleDict(
+            {k: ConvEncoder(_channels_first(self.spaces[k])[0], cnn_depth) for k in self.layout.image_keys}
+        )
+        self.mlp = mlp(self.layout.vector_dim, hidden, hidden, 1) if self.layout.vector_keys else None
+        self.out_dim = sum(c.out_dim for c in self.cnns.values()) + (hidden if self.mlp is not None else 0)
+
+    def images(self, obs: dict[str, th.Tensor], key: str, lead: tuple[int, ...]) -> th.Tensor:
+        """Image ``key`` as float CHW in ``[-0.5, 0.5]`` with leading dims flattened."""
+        x = obs[key].float()
+        space = self.spaces[key]
+        x = x.reshape(-1, *space.shape)
+        if not is_image_space_channels_first(space):
+            x = x.permute(0, 3, 1, 2)
+        return x / 255.0 - 0.5
+
+    def vectors(self, obs: dict[str, th.Tensor], lead: tuple[int, ...]) -> th.Tensor:
+        """All vector keys, flattened, concatenated and symlog-squashed, shape ``(*lead, vector_dim)``."""
+        parts = [obs[k].float().reshape(*lead, -1) for k in self.layout.vector_keys]
+        return symlog(th.cat(parts, -1) if len(parts) > 1 else parts[0])
+
+    def forward(self, obs: dict[str, th.Tensor], lead: tuple[int, ...]) -> th.Tensor:
+        out = [self.cnns[k](self.images(obs, k, lead)).reshape(*lead, -1) for k in self.layout.image_keys]
+        if self.mlp is not None:
+            out.append(self.mlp(self.vectors(obs, lead)))
+        return th.cat(out, -1) if len(out) > 1 else out[0]
+
+
+class MultiDecoder(nn.Module):
+    """Reconstructs every image key (Gaussian, unit variance) and the symlog of the vector keys."""
+
+    def __init__(self, encoder: MultiEncoder, feat_dim: int, hidden: int, cnn_depth: int) -> None:
+        super().__init__()
+        self.encoder = [encoder]  # a list so the encoder is not registered twice as a submodule
+        layout = encoder.layout
+        self.cnns = nn.ModuleDict(
+            {k: ConvDecoder(feat_dim, _channels_first(encoder.spaces[k])[0], cnn_depth) for k in layout.image_keys}
+        )
+        self.mlp = mlp(feat_dim, layout.vector_dim, hidden, 2) if layout.vector_keys else None
+
+    def loss(self, feat: th.Tensor, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """Negative log-likelihood (up to constants) per step, summed over pixels / dims: shape ``feat.shape[:-1]``."""
+        enc = self.encoder[0]
+        lead = tuple(feat.shape[:-1])
+        total = th.zeros(lead, device=feat.device)
+        for key, cnn in self.cnns.items():
+            target = enc.images(obs, key, lead)
+            pred = cnn(feat.reshape(-1, feat.shape[-1]))
+            total = total + ((pred - target) ** 2).sum((1, 2, 3)).reshape(lead)
+        if self.mlp is not None:
+            total = total + ((self.mlp(feat) - enc.vectors(obs, lead)) ** 2).sum(-1)
+        return 0.5 * total
+
+
+# --------------------------------------------------------------------------- RSSM
+class RSSMState(NamedTuple):
+    """Outputs of :meth:`RSSM.observe`, each ``(B, T, ...)``."""
+
+    deter: th.Tensor
+    stoch: th.Tensor
+    post_mean: th.Tensor
+    post_std: th.Tensor
+    prior_mean: th.Tensor
+    prior_std: th.Tensor
+
+
+class RSSM(nn.Module):
+    """Recurrent state-space model with a GRU deterministic path and a diagonal-Gaussian latent.
+
+    The linear layers in front of the GRU and of the posterior are split per input (state, action,
+    reward, embedding) instead of concatenating: the action/reward/embedding terms of a whole sequence
+    are then computed in one batched call before the sequential loop, which only adds the state term.
+
+    :param action_dim: size of the (continuous) action
+    :param embed_dim: size of the observation embedding
+    :param deter_size: GRU state size
+    :param stoch_size: Gaussian latent size
+    :param hidden_size: width of the input/prior/posterior layers
+    :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"`` (see the module docstring)
+    :param min_std: floor of the latent's standard deviation (dreamer-pytorch: 0.1)
+    """
+
+    def __init__(
+        self,
+        action_dim: int,
+        embed_dim: int,
+        deter_size: int = 200,
+        stoch_size: int = 30,
+        hidden_size: int = 200,
+        reward_input: RewardInput = "gru",
+        min_std: float = 0.1,
+    ) -> None:
+        super().__init__()
+        if reward_input not in REWARD_INPUTS:
+            raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
+        self.action_dim, self.deter_size, self.stoch_size = action_dim, deter_size, stoch_size
+        self.reward_input = reward_input
+        self.min_std = min_std
+        self.img_in_stoch = nn.Linear(stoch_size, hidden_size)
+        self.img_in_action = nn.Linear(action_dim, hidden_size, bias=False)
+        self.img_in_reward = nn.Linear(1, hidden_size, bias=False) if reward_input == "gru" else None
+        self.gru = nn.GRUCell(hidden_size, deter_size)
+        self.prior_net = mlp(deter_size, 2 * stoch_size, hidden_size, 1)
+        self.post_in_deter = nn.Linear(deter_size, hidden_size)
+        self.post_in_embed = nn.Linear(embed_dim, hidden_size, bias=False)
+        self.post_in_reward = nn.Linear(1, hidden_size, bias=False) if reward_input == "posterior" else None
+        self.post_out = nn.Linear(hidden_size, 2 * stoch_size)
+
+    @property
+    def feat_dim(self) -> int:
+        return self.deter_size + self.stoch_size
+
+    def _stats(self, raw: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        mean, std = raw.chunk(2, -1)
+        return mean, F.softplus(std) + self.min_std
+
+    def prior(self, deter: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Mean and std of ``p(s_t | h_t)``."""
+        return self._stats(self.prior_net(deter))
+
+    def img_inputs(self, action: th.Tensor, gru_reward: th.Tensor | None) -> th.Tensor:
+        """The action (and, for ``"gru"``, the symlog reward of the previous latent) term of the GRU input."""
+        x = self.img_in_action(action)
+        if self.img_in_reward is not None:
+            assert gru_reward is not None, "reward_input='gru' needs the reward attached to the previous latent"
+            x = x + self.img_in_reward(symlog(gru_reward))
+        return x
+
+    def post_inputs(self, embed: th.Tensor, post_reward: th.Tensor | None) -> th.Tensor:
+        """The embedding (and, for ``"posterior"``, the symlog current reward) term of the posterior input."""
+        x = self.post_in_embed(embed)
+        if self.post_in_reward is not None:
+            assert post_reward is not None, "reward_input='posterior' needs the row's reward"
+            x = x + self.post_in_reward(symlog(post_reward))
+        return x
+
+    def gru_step(self, deter: th.Tensor, stoch: th.Tensor, img_in: th.Tensor) -> th.Tensor:
+        """``h_t = GRU(h_{t-1}, [s_{t-1}, a_{t-1}(, r)])`` given the precomputed action/reward term."""
+        return self.gru(F.elu(self.img_in_stoch(stoch) + img_in), deter)
+
+    def posterior(self, deter: th.Tensor, post_in: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Mean and std of ``q(s_t | h_t, o_t(, r_t))`` given the precomputed embedding/reward term."""
+        return self._stats(self.post_out(F.elu(self.post_in_deter(deter) + post_in)))
+
+    def observe(
+        self,
+        embed: th.Tensor,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        is_first: th.Tensor,
+        sample: bool = True,
+    ) -> RSSMState:
+        """Filter a batch of sequences with the posterior.
+
+        The carry (``h``, ``s`` and the reward attached to ``s``) starts at zero and is zeroed at every
+        ``is_first`` row, so sequences that cross episode boundaries never leak state across them.
+
+        :param embed: ``(B, T, E)`` observation embeddings
+        :param actions: ``(B, T, A)`` action that led to each row (zeros at ``is_first``)
+        :param rewards: ``(B, T)`` reward received on arriving at each row (zero at ``is_first``)
+        :param is_first: ``(B, T)`` episode starts
+        :param sample: sample the posterior (training) or take its mean
+        """
+        B, T, _ = embed.shape
+        assert actions.shape == (B, T, self.action_dim), f"actions {tuple(actions.shape)} != {(B, T, self.action_dim)}"
+        assert rewards.shape == (B, T) and is_first.shape == (B, T), "rewards and is_first must be (B, T)"
+        keep = (1.0 - is_first.float()).unsqueeze(-1)  # (B, T, 1)
+        rew = rewards.float().unsqueeze(-1)
+        # Eq. 5's r_{t-1}: the reward of row t-1 (attached to s_{t-1}); zero at sequence and episode starts.
+        gru_rew = th.cat([th.zeros_like(rew[:, :1]), rew[:, :-1]], 1) * keep if self.reward_input == "gru" else None
+        post_rew = rew if self.reward_input == "posterior" else None
+        img_in = self.img_inputs(actions.float() * keep, gru_rew)  # (B, T, H): batched before the loop
+        post_in = self.post_inputs(embed, post_rew)
+        noise = th.randn(T, B, self.stoch_size, device=embed.device) if sample else None
+
+        deter = embed.new_zeros(B, self.deter_size)
+        stoch = embed.new_zeros(B, self.stoch_size)
+        deters, stochs, means, stds = [], [], [], []
+        for t in range(T):
+            k = keep[:, t]
+            deter, stoch = deter * k, stoch * k
+            deter = self.gru_step(deter, stoch, img_in[:, t])
+            mean, std = self.posterior(deter, post_in[:, t])
+            stoch = mean + std * noise[t] if noise is not None else mean
+            deters.append(deter)
+            stochs.append(stoch)
+            means.append(mean)
+            stds.append(std)
+        deter_s, stoch_s = th.stack(deters, 1), th.stack(stochs, 1)
+        prior_mean, prior_std = self.prior(deter_s)  # the prior depends on h_t only: one batched call
+        return RSSMState(deter_s, stoch_s, th.stack(means, 1), th.stack(stds, 1), prior_mean, prior_std)
+
+
+# --------------------------------------------------------------------------- the whole model
+class WorldModelLosses(NamedTuple):
+    """Per-term scalar losses and the filtered states (for imagination starts)."""
+
+    total: th.Tensor
+    terms: dict[str, th.Tensor]
+    metrics: dict[str, float]
+    states: RSSMState
+
+
+class WorldModel(nn.Module):
+    """Encoder, RSSM, observation decoder, reward head, continue head and (optionally) the task head.
+
+    :param observation_space: a Dict space with the previous reward under ``"prev_reward"``
+    :param action_dim: continuous action size
+    :param deter_size: GRU state size
+    :param stoch_size: Gaussian latent size
+    :param hidden_size: width of MLPs (encoder, heads, RSSM layers)
+    :param cnn_depth: Dreamer CNN depth multiplier (32 in Dreamer)
+    :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"``
+    :param task_head: the task model ``p(M | h_t, s_t)`` or ``None``
+    :param min_std: latent std floor
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_dim: int,
+        deter_size: int = 200,
+        stoch_size: int = 30,
+        hidden_size: int = 200,
+        cnn_depth: int = 32,
+        reward_input: RewardInput = "gru",
+        task_head: nn.Module | None = None,
+        min_std: float = 0.1,
+    ) -> None:
+        super().__init__()
+        if REWARD_KEY not in observation_space.spaces:
+            raise ValueError(f"the observation space has no {REWARD_KEY!r} key: wrap the env with RewardObservationWrapper")
+        self.encoder = MultiEncoder(observation_space, hidden_size, cnn_depth)
+        self.rssm = RSSM(action_dim, self.encoder.out_dim, deter_size, stoch_size, hidden_size, reward_input, min_std)
+        feat = self.rssm.feat_dim
+        self.decoder = MultiDecoder(self.encoder, feat, hidden_size, cnn_depth)
+        self.reward_head = mlp(feat, 1, hidden_size, 2)
+        self.continue_head = mlp(feat, 1, hidden_size, 2)
+        self.task_head = task_head
+
+    @property
+    def feat_dim(self) -> int:
+        return self.rssm.feat_dim
+
+    @staticmethod
+    def features(deter: th.Tensor, stoch: th.Tensor) -> th.Tensor:
+        return th.cat([deter, stoch], -1)
+
+    def predict_reward(self, feat: th.Tensor) -> th.Tensor:
+        """Reward in env units (the head regresses the symlog reward)."""
+        return symexp(self.reward_head(feat).squeeze(-1))
+
+    def continue_prob(self, feat: th.Tensor) -> th.Tensor:
+        return th.sigmoid(self.continue_head(feat).squeeze(-1))
+
+    def loss(
+        self,
+        observations: dict[str, th.Tensor],
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        is_first: th.Tensor,
+        is_terminal: th.Tensor,
+        free_nats: float = 1.0,
+        kl_balance: float = 0.8,
+        kl_scale: float = 1.0,
+        reward_scale: float = 1.0,
+        continue_scale: float = 1.0,
+    ) -> WorldModelLosses:
+        """Reconstruction + reward + continue + balanced KL with free nats (the task term is added by the caller).
+
+        KL balancing (DreamerV2/V3): ``kl_balance`` of the KL trains the prior towards the (stopped) posterior,
+        the rest regularises the posterior and is clipped below at ``free_nats`` per step (free nats).
+        The reward term is masked at ``is_first`` rows, whose reward is the padding zero.
+        """
+        B, T = rewards.shape
+        embed = self.encoder(observations, (B, T))
+        states = self.rssm.observe(embed, actions, rewards, is_first)
+        feat = self.features(states.deter, states.stoch)
+
+        recon = self.decoder.loss(feat, observations).mean()
+        valid = 1.0 - is_first.float()
+        reward_err = (self.reward_head(feat).squeeze(-1) - symlog(rewards.float())) ** 2
+        reward_loss = 0.5 * (reward_err * valid).sum() / valid.sum().clamp(min=1.0)
+        cont_target = 1.0 - is_terminal.float()
+        cont_loss = F.binary_cross_entropy_with_logits(self.continue_head(feat).squeeze(-1), cont_target)
+
+        pm, ps = states.post_mean, states.post_std
+        qm, qs = states.prior_mean, states.prior_std
+        kl_prior = gaussian_kl(pm.detach(), ps.detach(), qm, qs)  # trains the prior
+        kl_post = gaussian_kl(pm, ps, qm.detach(), qs.detach())  # regularises the posterior
+        # Free nats only on the posterior's regulariser: clamping the prior's term too would stop training the
+        # prior whenever the posterior holds under `free_nats` of information (small state vectors), leaving
+        # imagination to sample an untrained prior.
+        kl_loss = kl_balance * kl_prior.mean() + (1 - kl_balance) * kl_post.clamp(min=free_nats).mean()
+
+        total = recon + reward_scale * reward_loss + continue_scale * cont_loss + kl_scale * kl_loss
+        terms = {"recon": recon, "reward": reward_loss, "continue": cont_loss, "kl": kl_loss}
+        metrics = {"kl": float(kl_post.detach().mean()), "prior_std": float(qs.detach().mean()), "post_std": float(ps.detach().mean())}
+        return WorldModelLosses(total, terms, metrics, states)

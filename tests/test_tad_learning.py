@@ -1,0 +1,80 @@
+"""Learning checks on the test-only goal-direction distribution (the task is visible only through the reward).
+
+``test_tad_beats_dreamer_zero_shot`` is the issue's learning test: TAD-CE, which reads the previous reward and
+is trained to recognise the task, must beat Dreamer (no reward input, no task term) on the *test* goals, whose
+magnitudes it never saw. Dreamer cannot tell the directions apart, so its best expected return is about 0.
+It takes about 1-3 minutes of CPU for both models (more on a loaded machine), hence ``slow``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from stable_baselines3.common.evaluation import evaluate_policy
+from toy_envs import ToySpeedEnv
+
+from sb3_tad import TAD, Dreamer
+from tad_envs.wrappers import RewardObservationWrapper
+
+LEARN = dict(
+    learning_starts=400,
+    batch_size=16,
+    seq_len=20,
+    train_freq=2,
+    imagination_horizon=10,
+    imagination_batch=128,
+    policy_kwargs=dict(deter_size=64, stoch_size=16, hidden_size=64),
+)
+
+
+def _zero_shot_return(model, split: str = "test", episodes_per_task: int = 2) -> float:
+    """Mean return over every task of the split, each pinned in turn (the policy never reads task labels)."""
+    returns = []
+    env = RewardObservationWrapper(ToySpeedEnv(split=split))
+    for task_id in range(env.unwrapped.task_distribution.n_test if split == "test" else env.unwrapped.task_distribution.n_train):
+        env.reset(seed=task_id, options={"task_id": task_id})  # sticky pin: evaluate_policy's resets keep the task
+        rewards, _ = evaluate_policy(model, env, n_eval_episodes=episodes_per_task, warn=False, return_episode_rewards=True)
+        returns.extend(rewards)
+    return float(np.mean(returns))
+
+
+def _fixed_batch_losses(model, batch) -> dict[str, float]:
+    """World-model and task losses of one fixed batch (same latent noise each time)."""
+    import torch as th
+
+    from sb3_tad.task_losses import task_loss
+
+    th.manual_seed(123)
+    wm = model.policy.world_model
+    with th.no_grad():
+        out = wm.loss(batch.observations, batch.actions, batch.rewards, batch.is_first, batch.is_terminal)
+        feat = wm.features(out.states.deter, out.states.stoch)
+        t_loss, metrics = task_loss("ce", wm.task_head(feat), batch.task_id)
+    return {"reward": float(out.terms["reward"]), "recon": float(out.terms["recon"]), "task": float(t_loss),
+            "accuracy": metrics["task_accuracy"]}
+
+
+def test_world_model_losses_go_down():
+    small = {**LEARN, "learning_starts": 100, "train_freq": 1, "imagination_batch": 32, "seq_len": 10,
+             "policy_kwargs": dict(deter_size=32, stoch_size=8, hidden_size=32)}
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **small)
+    model.learn(104)
+    batch = model.replay_buffer.sample(16, 10)
+    first = _fixed_batch_losses(model, batch)
+    model.learn(400, reset_num_timesteps=False)
+    later = _fixed_batch_losses(model, batch)
+    assert later["recon"] < 0.5 * first["recon"]
+    assert later["task"] < first["task"] - 0.1
+    assert later["accuracy"] > first["accuracy"] + 0.2  # the latent learns to tell the tasks apart
+
+
+@pytest.mark.slow
+def test_tad_beats_dreamer_zero_shot():
+    steps = 1500
+    tad = TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="ce", seed=0, **LEARN).learn(steps)
+    dreamer = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **LEARN).learn(steps)
+    tad_test, dreamer_test = _zero_shot_return(tad), _zero_shot_return(dreamer)
+    print(f"zero-shot test return after {steps} steps: TAD-CE {tad_test:.2f}, Dreamer {dreamer_test:.2f}")
+    # The best a reward-blind policy can expect is E[d] * v = 0 per step; a reward-informed one ~ |d| * (20 - 2).
+    assert tad_test > dreamer_test + 4.0
+    assert tad_test > 4.0

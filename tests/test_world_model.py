@@ -1,0 +1,184 @@
+"""World model and imagination units: RSSM shapes, masking at episode starts, reward routing, lambda-returns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_tad.imagination import ReturnNormalizer, lambda_return
+from sb3_tad.world_model import RSSM, WorldModel, gaussian_kl, observation_layout, symexp, symlog
+
+B, T, A, E = 3, 6, 2, 5
+
+
+def _vector_space(dim: int = 4) -> spaces.Dict:
+    return spaces.Dict(
+        {"obs": spaces.Box(-np.inf, np.inf, (dim,), np.float32), "prev_reward": spaces.Box(-np.inf, np.inf, (1,), np.float32)}
+    )
+
+
+def _inputs(seed: int = 0):
+    g = th.Generator().manual_seed(seed)
+    embed = th.randn(B, T, E, generator=g)
+    actions = th.rand(B, T, A, generator=g) * 2 - 1
+    rewards = th.randn(B, T, generator=g)
+    is_first = th.zeros(B, T)
+    is_first[:, 0] = 1
+    actions[:, 0] = 0
+    rewards[:, 0] = 0
+    return embed, actions, rewards, is_first
+
+
+@pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
+def test_rssm_shapes(reward_input):
+    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input)
+    out = rssm.observe(*_inputs())
+    assert out.deter.shape == (B, T, 7)
+    for x in (out.stoch, out.post_mean, out.post_std, out.prior_mean, out.prior_std):
+        assert x.shape == (B, T, 4)
+    assert bool((out.post_std >= 0.1).all()) and bool((out.prior_std >= 0.1).all())
+    assert rssm.feat_dim == 11
+
+
+@pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
+def test_is_first_resets_the_carry(reward_input):
+    """After an is_first row the states equal those of a sequence that starts there: nothing leaks across episodes."""
+    th.manual_seed(0)
+    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input)
+    embed, actions, rewards, is_first = _inputs()
+    cut = 3
+    is_first[:, cut] = 1
+    actions[:, cut] = 0
+    rewards[:, cut] = 0
+    full = rssm.observe(embed, actions, rewards, is_first, sample=False)
+    tail = rssm.observe(embed[:, cut:], actions[:, cut:], rewards[:, cut:], is_first[:, cut:], sample=False)
+    th.testing.assert_close(full.deter[:, cut:], tail.deter)
+    th.testing.assert_close(full.post_mean[:, cut:], tail.post_mean)
+    # and changing the first episode changes nothing after the cut
+    embed2 = embed.clone()
+    embed2[:, :cut] += 1.0
+    again = rssm.observe(embed2, actions, rewards, is_first, sample=False)
+    th.testing.assert_close(again.deter[:, cut:], full.deter[:, cut:])
+    assert not th.allclose(again.deter[:, :cut], full.deter[:, :cut])
+
+
+def _changed_steps(reward_input: str, t: int) -> np.ndarray:
+    """Which steps' features change when only rewards[:, t] changes."""
+    th.manual_seed(0)
+    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input)
+    embed, actions, rewards, is_first = _inputs()
+    base = rssm.observe(embed, actions, rewards, is_first, sample=False)
+    rewards2 = rewards.clone()
+    rewards2[:, t] += 3.0
+    new = rssm.observe(embed, actions, rewards2, is_first, sample=False)
+    feat = th.cat([base.deter, base.post_mean], -1)
+    feat2 = th.cat([new.deter, new.post_mean], -1)
+    return (feat - feat2).detach().abs().amax((0, 2)).numpy() > 1e-6
+
+
+def test_reward_routing_gru_is_one_row_back():
+    """Eq. 5: the reward of row t (the reward head's target at t) enters the GRU at t + 1, never at t."""
+    changed = _changed_steps("gru", t=2)
+    assert list(changed) == [False, False, False, True, True, True]
+
+
+def test_reward_routing_posterior_is_same_row():
+    changed = _changed_steps("posterior", t=2)
+    assert list(changed) == [False, False, True, True, True, True]
+
+
+def test_reward_routing_none_ignores_rewards():
+    assert not _changed_steps("none", t=2).any()
+
+
+def test_gaussian_kl_matches_torch():
+    g = th.Generator().manual_seed(1)
+    mq, mp = th.randn(4, 3, generator=g), th.randn(4, 3, generator=g)
+    sq, sp = th.rand(4, 3, generator=g) + 0.2, th.rand(4, 3, generator=g) + 0.2
+    ref = th.distributions.kl_divergence(th.distributions.Normal(mq, sq), th.distributions.Normal(mp, sp)).sum(-1)
+    th.testing.assert_close(gaussian_kl(mq, sq, mp, sp), ref)
+
+
+def test_symlog_roundtrip():
+    x = th.tensor([-100.0, -3.0, -0.5, 0.0, 0.5, 10.0])
+    th.testing.assert_close(symexp(symlog(x)), x)
+    assert float(symlog(th.tensor(np.e - 1.0))) == pytest.approx(1.0)
+
+
+def test_lambda_return_hand_computed():
+    # H = 2, one trajectory: r = [_, 1, 2], v = [_, 10, 20], d = [_, 0.5, 0.9], lambda = 0.5
+    rewards = th.tensor([[0.0], [1.0], [2.0]])
+    values = th.tensor([[0.0], [10.0], [20.0]])
+    discounts = th.tensor([[0.0], [0.5], [0.9]])
+    out = lambda_return(rewards, values, discounts, lambda_=0.5)
+    r1 = 2.0 + 0.9 * 20.0  # R_1 = r_2 + d_2 * v_2 (R_2 = v_2)
+    r0 = 1.0 + 0.5 * (0.5 * 10.0 + 0.5 * r1)
+    th.testing.assert_close(out, th.tensor([[r0], [r1]]))
+    # lambda = 1: discounted Monte-Carlo with bootstrap; lambda = 0: one-step TD targets
+    mc = lambda_return(rewards, values, discounts, lambda_=1.0)
+    th.testing.assert_close(mc[0], th.tensor([1.0 + 0.5 * r1]))
+    td = lambda_return(rewards, values, discounts, lambda_=0.0)
+    th.testing.assert_close(td[:, 0], th.tensor([1.0 + 0.5 * 10.0, r1]))
+
+
+def test_lambda_return_rejects_bad_shapes():
+    with pytest.raises(ValueError, match="share a shape"):
+        lambda_return(th.zeros(3, 2), th.zeros(3, 2), th.zeros(2, 2))
+
+
+def test_return_normalizer_percentiles_and_floor():
+    norm = ReturnNormalizer(decay=0.5)
+    norm.update(th.linspace(0, 100, 101))  # 5th..95th percentile range = 90
+    assert float(norm.scale) == pytest.approx(90.0)
+    norm.update(th.linspace(0, 10, 101))  # range 9 -> EMA 0.5 * 90 + 0.5 * 9
+    assert float(norm.scale) == pytest.approx(49.5)
+    small = ReturnNormalizer()
+    small.update(th.linspace(0, 0.1, 11))
+    assert float(small.scale) == 1.0  # max(1, S): small returns are not scaled up
+
+
+def test_world_model_loss_terms_and_backward():
+    th.manual_seed(0)
+    wm = WorldModel(_vector_space(), A, deter_size=8, stoch_size=4, hidden_size=16)
+    obs = {"obs": th.randn(B, T, 4), "prev_reward": th.randn(B, T, 1)}
+    _, actions, rewards, is_first = _inputs()
+    out = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T))
+    assert set(out.terms) == {"recon", "reward", "continue", "kl"}
+    assert out.total.dim() == 0 and bool(th.isfinite(out.total))
+    out.total.backward()
+    assert wm.encoder.mlp[0].weight.grad is not None and wm.reward_head[0].weight.grad is not None
+
+
+def test_pixel_world_model_shapes():
+    space = spaces.Dict(
+        {"obs": spaces.Box(0, 255, (3, 64, 64), np.uint8), "prev_reward": spaces.Box(-np.inf, np.inf, (1,), np.float32)}
+    )
+    wm = WorldModel(space, A, deter_size=8, stoch_size=4, hidden_size=16, cnn_depth=4)
+    obs = {"obs": th.randint(0, 256, (2, 3, 3, 64, 64), dtype=th.uint8), "prev_reward": th.zeros(2, 3, 1)}
+    assert wm.encoder(obs, (2, 3)).shape == (2, 3, wm.encoder.out_dim)
+    feat = th.randn(2, 3, wm.feat_dim)
+    assert wm.decoder.loss(feat, obs).shape == (2, 3)
+
+
+def test_observation_layout_errors_name_the_problem():
+    with pytest.raises(TypeError, match="Dict observation"):
+        observation_layout(spaces.Box(-1, 1, (3,)))
+    with pytest.raises(TypeError, match="'obs'.*Discrete"):
+        observation_layout(spaces.Dict({"obs": spaces.Discrete(3), "prev_reward": spaces.Box(-1, 1, (1,))}))
+    with pytest.raises(ValueError, match="64x64"):
+        observation_layout(spaces.Dict({"obs": spaces.Box(0, 255, (32, 32, 3), np.uint8), "prev_reward": spaces.Box(-1, 1, (1,))}))
+    with pytest.raises(ValueError, match="nothing to encode"):
+        observation_layout(spaces.Dict({"prev_reward": spaces.Box(-1, 1, (1,))}))
+    layout = observation_layout(
+        spaces.Dict(
+            {
+                "pixels": spaces.Box(0, 255, (64, 64, 3), np.uint8),
+                "state": spaces.Box(-1, 1, (5,)),
+                "prev_reward": spaces.Box(-1, 1, (1,)),
+                "prev_action": spaces.Box(-1, 1, (2,)),
+            }
+        )
+    )
+    assert layout.image_keys == ("pixels",) and layout.vector_keys == ("state",) and layout.vector_dim == 5
