@@ -22,7 +22,10 @@ ACTION_KEY = "prev_action"
 class RewardObservationWrapper(gym.Wrapper):
     """Dict observation ``{"obs", "prev_reward"[, "prev_action"]}``; both are zero after reset.
 
-    :param env: the environment to wrap (any observation space; a Dict is nested under ``"obs"``)
+    A Dict observation keeps its keys at the top level instead of nesting under ``"obs"``, since
+    SB3 does not support nested Dict spaces (the same layout as ``sb3_tad.VecRewardObservation``).
+
+    :param env: the environment to wrap (a Box, or a Dict without the keys this wrapper adds)
     :param include_action: also add the previous action (zeros after reset), as RL2 does
     """
 
@@ -31,10 +34,12 @@ class RewardObservationWrapper(gym.Wrapper):
         if is_reward_informed(env.observation_space):
             raise ValueError("the environment's observation already holds 'prev_reward': do not wrap it twice")
         self.include_action = include_action
-        members: dict[str, spaces.Space] = {
-            OBS_KEY: env.observation_space,
-            REWARD_KEY: spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32),
-        }
+        inner = env.observation_space
+        members: dict[str, spaces.Space] = dict(inner.spaces) if isinstance(inner, spaces.Dict) else {OBS_KEY: inner}
+        clash = {REWARD_KEY, ACTION_KEY} & set(members)
+        if clash:
+            raise ValueError(f"the environment's Dict observation already uses the key(s) {sorted(clash)}")
+        members[REWARD_KEY] = spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32)
         if include_action:
             if not isinstance(env.action_space, spaces.Box):
                 raise TypeError(f"include_action needs a Box action space, got {env.action_space}")
@@ -42,7 +47,8 @@ class RewardObservationWrapper(gym.Wrapper):
         self.observation_space = spaces.Dict(members)
 
     def _wrap(self, obs: Any, reward: float, action: np.ndarray | None) -> dict[str, Any]:
-        out = {OBS_KEY: obs, REWARD_KEY: np.array([reward], dtype=np.float32)}
+        out = dict(obs) if isinstance(obs, dict) else {OBS_KEY: obs}
+        out[REWARD_KEY] = np.array([reward], dtype=np.float32)
         if self.include_action:
             shape = self.env.action_space.shape
             out[ACTION_KEY] = np.zeros(shape, np.float32) if action is None else np.asarray(action, np.float32).reshape(shape)

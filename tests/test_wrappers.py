@@ -140,3 +140,30 @@ def test_every_id_can_be_wrapped():
         obs, reward, *_ = env.step(env.action_space.sample())
         assert obs[REWARD_KEY][0] == np.float32(reward)
         env.close()
+
+
+def test_dict_observation_keys_stay_at_top_level():
+    """SB3 refuses nested Dict spaces, so a Dict env's keys are merged with the reward key."""
+    import gymnasium as gym
+    import numpy as np
+    from gymnasium import spaces
+
+    from tad_envs.wrappers import REWARD_KEY, RewardObservationWrapper
+
+    class DictEnv(gym.Env):
+        observation_space = spaces.Dict({"image": spaces.Box(0, 255, (8, 8, 3), np.uint8), "pos": spaces.Box(-1, 1, (2,), np.float32)})
+        action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.5, False, False, {}
+
+    env = RewardObservationWrapper(DictEnv())
+    assert set(env.observation_space.spaces) == {"image", "pos", REWARD_KEY}
+    obs, _ = env.reset(seed=0)
+    assert obs[REWARD_KEY][0] == 0.0 and env.observation_space.contains(obs)
+    obs, *_ = env.step(np.zeros(1, np.float32))
+    assert obs[REWARD_KEY][0] == 0.5 and env.observation_space.contains(obs)
