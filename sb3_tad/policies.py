@@ -20,13 +20,15 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import is_image_space, maybe_transpose
 from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.utils import is_vectorized_observation
 from torch import nn
 from torch.nn import functional as F
 
 from sb3_tad.imagination import ReturnNormalizer
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, WorldModel, mlp
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, WorldModel, mlp, run_mlp
 
 RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -47,9 +49,16 @@ class Actor(nn.Module):
         self.min_std, self.max_std = min_std, max_std
 
     def _stats(self, feat: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        mean, raw = self.net(feat).chunk(2, -1)
+        mean, raw = run_mlp(self.net, feat).chunk(2, -1)
         std = self.min_std + (self.max_std - self.min_std) * th.sigmoid(raw + 2.0)
         return mean, std
+
+    def act(self, feat: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        """The action alone, as :meth:`forward` draws it, without the log-probability (acting needs none)."""
+        if deterministic:  # the mode needs neither the std nor noise
+            return th.tanh(run_mlp(self.net, feat)[..., : self.net[-1].out_features // 2])
+        mean, std = self._stats(feat)
+        return th.tanh(mean + std * th.randn_like(mean))
 
     def forward(self, feat: th.Tensor, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor]:
         """Reparameterised action in ``(-1, 1)`` and its log-probability (tanh-corrected), shape ``(..., A)`` and ``(...)``."""
@@ -202,7 +211,24 @@ class TADPolicy(BasePolicy):
                 "wrap evaluation envs with tad_envs.wrappers.RewardObservationWrapper (as TAD wraps its training env)"
             )
 
-    @th.no_grad()
+    def _obs_tensors(self, observation: dict[str, np.ndarray], device: th.device) -> tuple[dict[str, th.Tensor], bool]:
+        """SB3's ``obs_to_tensor`` without its deep copy of the whole dict (acting calls this every env step).
+
+        Only the observation space's keys are converted; shapes are checked by SB3's ``is_vectorized_observation``.
+        """
+        tensors: dict[str, th.Tensor] = {}
+        vectorized = False
+        for key, space in self.observation_space.spaces.items():  # type: ignore[attr-defined]
+            if key not in observation:
+                raise ValueError(f"the observation has no key {key!r} (keys: {sorted(observation)}); expected {sorted(self.observation_space.spaces)}")  # type: ignore[attr-defined]
+            value = observation[key]
+            value = maybe_transpose(value, space) if is_image_space(space) else np.asarray(value)
+            vectorized = vectorized or is_vectorized_observation(value, space)
+            # ascontiguousarray: rendered frames can have negative strides, which torch refuses (SB3 deep-copies)
+            tensors[key] = th.as_tensor(np.ascontiguousarray(value.reshape((-1, *space.shape))), device=device)
+        return tensors, vectorized
+
+    @th.inference_mode()
     def step(
         self,
         observation: dict[str, np.ndarray],
@@ -216,8 +242,9 @@ class TADPolicy(BasePolicy):
             observation was batched
         """
         self._check_obs(observation)
-        obs, vectorized = self.obs_to_tensor(observation)
-        n = obs[REWARD_KEY].shape[0]  # type: ignore[index]
+        device = self.world_model.rssm.gru.weight_hh.device  # BasePolicy.device walks the module tree per call
+        obs, vectorized = self._obs_tensors(observation, device)
+        n = obs[REWARD_KEY].shape[0]
         if state is None:
             state = self.initial_state(n)
         if len(state) != 4 or state[0].shape != (n, self.deter_size):
@@ -225,22 +252,24 @@ class TADPolicy(BasePolicy):
                 f"state must be the tuple (h, s, prev_action, prev_reward) returned by predict() for {n} env(s); "
                 f"got {len(state)} arrays, the first of shape {getattr(state[0], 'shape', None)}"
             )
-        deter, stoch, prev_action, prev_reward = (th.as_tensor(x, device=self.device).float() for x in state)
-        if episode_start is None:
-            episode_start = np.zeros(n, dtype=bool)
-        keep = 1.0 - th.as_tensor(np.asarray(episode_start, dtype=np.float32).reshape(n, 1), device=self.device)
-        deter, stoch, prev_action, prev_reward = deter * keep, stoch * keep, prev_action * keep, prev_reward * keep
+        deter, stoch, prev_action, prev_reward = (th.as_tensor(x, dtype=th.float32, device=device) for x in state)
+        if episode_start is not None:
+            starts = np.asarray(episode_start, dtype=np.float32).reshape(n, 1)
+            if starts.any():  # most steps start nothing: skip the four multiplications
+                keep = 1.0 - th.as_tensor(starts, device=device)
+                deter, stoch, prev_action, prev_reward = deter * keep, stoch * keep, prev_action * keep, prev_reward * keep
 
         wm = self.world_model
         rssm = wm.rssm
-        reward_now = obs[REWARD_KEY].float().reshape(n, 1)  # type: ignore[index]
+        reward_now = obs[REWARD_KEY].float().reshape(n, 1)
         deter = rssm.gru_step(deter, stoch, rssm.img_inputs(prev_action, prev_reward))
         embed = wm.encoder(obs, (n,))
         mean, std = rssm.posterior(deter, rssm.post_inputs(embed, reward_now))
         stoch = mean if deterministic else mean + std * th.randn_like(std)
-        action, _ = self.actor(wm.features(deter, stoch), deterministic=deterministic)
+        action = self.actor.act(wm.features(deter, stoch), deterministic=deterministic)
         action_np = action.cpu().numpy().astype(np.float32)
-        new_state = (deter.cpu().numpy(), stoch.cpu().numpy(), action_np, reward_now.cpu().numpy())
+        # the reward tensor may share memory with the caller's observation (no deep copy): copy it into the state
+        new_state = (deter.cpu().numpy(), stoch.cpu().numpy(), action_np, reward_now.cpu().numpy().copy())
         return action_np, new_state, vectorized
 
     def predict(  # type: ignore[override]
@@ -251,7 +280,8 @@ class TADPolicy(BasePolicy):
         deterministic: bool = False,
     ) -> tuple[np.ndarray, RecurrentState]:
         """Action (in the env's bounds) and the next recurrent state; see the module docstring for ``state``."""
-        self.set_training_mode(False)
+        if self.training:  # train(False) walks every submodule: only do it when the mode actually changes
+            self.set_training_mode(False)
         scaled, state, vectorized = self.step(observation, state, episode_start, deterministic)
         actions = self.unscale_action(scaled).reshape((-1, *self.action_space.shape))  # type: ignore[misc]
         if not vectorized:

@@ -13,7 +13,8 @@ One update (CleanRL-style, see :meth:`TAD.train`):
 Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step rewards about -3..+10):
 
 * sizes 128 deter / 32 stoch / 128 hidden (dreamer-pytorch: 200/30/200), batch 16 x 32, horizon 15 from 256
-  random posterior states, one update per 5 env steps: about 1 s per update on one loaded CPU thread;
+  random posterior states, one update per 5 env steps: about 0.45 s per update (0.3 s of CPU time) on one thread
+  of a shared 2-core CPU, most of it dense and element-wise kernels rather than Python overhead;
 * scale robustness from DreamerV3: symlog vector inputs, symlog reward and critic regression, percentile return
   normalisation (5th-95th, EMA 0.99, ``max(1, S)``), KL balancing 0.8 with 1 free nat on the posterior side;
 * learning rates 6e-4 (world model, Dreamer), 2e-4 (actor), 3e-4 (critic), Adam eps 1e-5, clip 100;
@@ -44,10 +45,11 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
 from sb3_tad.buffers import TaskSequenceReplayBuffer
+from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.imagination import lambda_return
 from sb3_tad.policies import TADPolicy
 from sb3_tad.task_losses import TASK_LOSS_KINDS, task_loss
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, observation_layout, symexp, symlog
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, observation_layout, run_mlp, symexp, symlog
 from tad_envs.wrappers import OBS_KEY, RewardObservationWrapper, is_reward_informed
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
@@ -97,7 +99,7 @@ def _task_distribution(env: VecEnv) -> Any:
         return None
 
 
-class TAD(OffPolicyAlgorithm):
+class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
     """Task Aware Dreamer: a reward-informed Dreamer whose latent is trained to recognise the task.
 
     Variants are flags: ``task_loss`` (``"ce"`` TAD-CE, ``"sc"`` TAD-SC, ``"param"`` TAD-Continuous, ``None``)
@@ -405,6 +407,8 @@ class TAD(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------ training
     def _check_finite(self, part: str, values: dict[str, th.Tensor]) -> None:
+        if bool(th.isfinite(th.stack([v.detach().reshape(()) for v in values.values()])).all()):
+            return  # one check for all the scalar losses; look for the culprit only on failure
         for name, value in values.items():
             if not bool(th.isfinite(value).all()):
                 raise RuntimeError(
@@ -488,6 +492,8 @@ class TAD(OffPolicyAlgorithm):
         try:
             feats = [feat]
             log_probs = []
+            # rewards[0] (arriving at the start latent) is never used by the returns; the replay reward fills it
+            step_rewards = [attached_reward.squeeze(-1)]
             noise = th.randn(horizon, n, rssm.stoch_size, device=feat.device)
             for k in range(horizon):
                 action, log_prob = actor(feats[-1])
@@ -497,14 +503,17 @@ class TAD(OffPolicyAlgorithm):
                 feats.append(wm.features(deter, stoch))
                 log_probs.append(log_prob)
                 if gru_reward:
-                    attached_reward = wm.predict_reward(feats[-1]).detach().unsqueeze(-1)
+                    # The GRU needs this reward at the next step anyway: keep its graph for the actor's return
+                    # instead of running the reward head over the whole trajectory a second time.
+                    step_rewards.append(wm.predict_reward(feats[-1]))
+                    attached_reward = step_rewards[-1].detach().unsqueeze(-1)
             traj = th.stack(feats)  # (H + 1, n, F): one stack, not a concatenation per step
-            rewards = wm.predict_reward(traj)
+            rewards = th.stack(step_rewards) if gru_reward else wm.predict_reward(traj)
             # Until a true termination has been seen, the continue head's target was always 1; using its imperfect
             # output would let negative-reward tasks "gain" by steering towards predicted termination.
             cont = wm.continue_prob(traj) if self._seen_terminal else th.ones_like(rewards)
             discounts = self.gamma * cont
-            values = symexp(policy.critic_target(traj).squeeze(-1))
+            values = symexp(run_mlp(policy.critic_target, traj).squeeze(-1))
         finally:
             wm.requires_grad_(True)
         returns = lambda_return(rewards, values, discounts, self.lambda_)  # (H, n)
@@ -516,7 +525,7 @@ class TAD(OffPolicyAlgorithm):
         entropy = -th.stack(log_probs)  # (H, n) sample estimate of the tanh-Gaussian entropy
         actor_loss = -(weights * (returns / scale + self.actor_entropy * entropy)).mean()
 
-        value_pred = policy.critic(traj[:-1].detach()).squeeze(-1)
+        value_pred = run_mlp(policy.critic, traj[:-1].detach()).squeeze(-1)
         critic_loss = 0.5 * (weights * (value_pred - symlog(returns.detach())) ** 2).mean()
         self._check_finite("behavior", {"actor": actor_loss, "critic": critic_loss})
 

@@ -21,7 +21,7 @@ model only through the route chosen above, and the action is already an RSSM inp
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import torch as th
@@ -58,6 +58,53 @@ def mlp(in_dim: int, out_dim: int, hidden: int, n_layers: int, act: type[nn.Modu
         dim = hidden
     layers.append(nn.Linear(dim, out_dim))
     return nn.Sequential(*layers)
+
+
+class _ExpELU(th.autograd.Function):
+    """ELU (alpha 1) as ``exp(min(x, 0)) - 1 + max(x, 0)``, with gradient ``grad * exp(min(x, 0))``.
+
+    On CPU ``exp`` is several times cheaper than the ``expm1`` inside ``F.elu`` and its backward, and the saved
+    ``exp(min(x, 0))`` *is* the derivative (1 where ``x > 0``), so backward is one multiplication. Values differ
+    from ``F.elu`` by at most an ulp of 1 (``exp(x) - 1`` vs ``expm1(x)``).
+    """
+
+    @staticmethod
+    def forward(ctx: Any, x: th.Tensor) -> th.Tensor:  # type: ignore[override]
+        e = th.exp(th.clamp(x, max=0.0))
+        ctx.save_for_backward(e)
+        return (e - 1.0).add_(th.clamp(x, min=0.0))  # (e - 1) first: exactly 0 where x > 0, so exactly x there
+
+    @staticmethod
+    def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:  # type: ignore[override]
+        (e,) = ctx.saved_tensors
+        return grad * e
+
+
+# Below this many elements the autograd.Function's fixed cost outweighs the cheaper exp (measured on CPU).
+_EXP_ELU_MIN_NUMEL = 16384
+
+
+def elu(x: th.Tensor) -> th.Tensor:
+    """``F.elu(x)`` (alpha 1); large CPU tensors take the cheaper exp-based form of :class:`_ExpELU`."""
+    if x.numel() >= _EXP_ELU_MIN_NUMEL and x.device.type == "cpu" and x.dtype == th.float32:
+        return _ExpELU.apply(x)
+    return F.elu(x)
+
+
+def run_mlp(net: nn.Sequential, x: th.Tensor) -> th.Tensor:
+    """``net(x)`` for an :func:`mlp`, calling ``F.linear``/``F.elu`` directly.
+
+    Same arithmetic as ``net(x)``; it skips ``nn.Module.__call__`` per layer, which costs as much as a small
+    layer itself in the sequential imagination/filtering loops and in per-step acting.
+    """
+    for layer in net:
+        if type(layer) is nn.Linear:
+            x = F.linear(x, layer.weight, layer.bias)
+        elif type(layer) is nn.ELU and layer.alpha == 1.0 and not layer.inplace:
+            x = elu(x)
+        else:
+            x = layer(x)
+    return x
 
 
 def gaussian_kl(mean_q: th.Tensor, std_q: th.Tensor, mean_p: th.Tensor, std_p: th.Tensor) -> th.Tensor:
@@ -187,7 +234,7 @@ class MultiEncoder(nn.Module):
     def forward(self, obs: dict[str, th.Tensor], lead: tuple[int, ...]) -> th.Tensor:
         out = [self.cnns[k](self.images(obs, k, lead)).reshape(*lead, -1) for k in self.layout.image_keys]
         if self.mlp is not None:
-            out.append(self.mlp(self.vectors(obs, lead)))
+            out.append(run_mlp(self.mlp, self.vectors(obs, lead)))
         return th.cat(out, -1) if len(out) > 1 else out[0]
 
 
@@ -213,7 +260,7 @@ class MultiDecoder(nn.Module):
             pred = cnn(feat.reshape(-1, feat.shape[-1]))
             total = total + ((pred - target) ** 2).sum((1, 2, 3)).reshape(lead)
         if self.mlp is not None:
-            total = total + ((self.mlp(feat) - enc.vectors(obs, lead)) ** 2).sum(-1)
+            total = total + ((run_mlp(self.mlp, feat) - enc.vectors(obs, lead)) ** 2).sum(-1)
         return 0.5 * total
 
 
@@ -281,31 +328,36 @@ class RSSM(nn.Module):
 
     def prior(self, deter: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Mean and std of ``p(s_t | h_t)``."""
-        return self._stats(self.prior_net(deter))
+        return self._stats(run_mlp(self.prior_net, deter))
 
     def img_inputs(self, action: th.Tensor, gru_reward: th.Tensor | None) -> th.Tensor:
         """The action (and, for ``"gru"``, the symlog reward of the previous latent) term of the GRU input."""
-        x = self.img_in_action(action)
+        x = F.linear(action, self.img_in_action.weight)
         if self.img_in_reward is not None:
             assert gru_reward is not None, "reward_input='gru' needs the reward attached to the previous latent"
-            x = x + self.img_in_reward(symlog(gru_reward))
+            x = x + F.linear(symlog(gru_reward), self.img_in_reward.weight)
         return x
 
     def post_inputs(self, embed: th.Tensor, post_reward: th.Tensor | None) -> th.Tensor:
         """The embedding (and, for ``"posterior"``, the symlog current reward) term of the posterior input."""
-        x = self.post_in_embed(embed)
+        x = F.linear(embed, self.post_in_embed.weight)
         if self.post_in_reward is not None:
             assert post_reward is not None, "reward_input='posterior' needs the row's reward"
-            x = x + self.post_in_reward(symlog(post_reward))
+            x = x + F.linear(symlog(post_reward), self.post_in_reward.weight)
         return x
 
+    # gru_step and posterior run once per step in sequential loops (filtering, imagination, acting): they call the
+    # functional ops directly rather than through nn.Module.__call__; the arithmetic is that of the modules.
     def gru_step(self, deter: th.Tensor, stoch: th.Tensor, img_in: th.Tensor) -> th.Tensor:
         """``h_t = GRU(h_{t-1}, [s_{t-1}, a_{t-1}(, r)])`` given the precomputed action/reward term."""
-        return self.gru(F.elu(self.img_in_stoch(stoch) + img_in), deter)
+        x = elu(F.linear(stoch, self.img_in_stoch.weight, self.img_in_stoch.bias) + img_in)
+        gru = self.gru
+        return th.gru_cell(x, deter, gru.weight_ih, gru.weight_hh, gru.bias_ih, gru.bias_hh)
 
     def posterior(self, deter: th.Tensor, post_in: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Mean and std of ``q(s_t | h_t, o_t(, r_t))`` given the precomputed embedding/reward term."""
-        return self._stats(self.post_out(F.elu(self.post_in_deter(deter) + post_in)))
+        x = elu(F.linear(deter, self.post_in_deter.weight, self.post_in_deter.bias) + post_in)
+        return self._stats(F.linear(x, self.post_out.weight, self.post_out.bias))
 
     def observe(
         self,
@@ -337,15 +389,19 @@ class RSSM(nn.Module):
         img_in = self.img_inputs(actions.float() * keep, gru_rew)  # (B, T, H): batched before the loop
         post_in = self.post_inputs(embed, post_rew)
         noise = th.randn(T, B, self.stoch_size, device=embed.device) if sample else None
+        # unbind once: indexing img_in[:, t] per step would make backward add T full-size zero-padded gradients
+        img_steps, post_steps, keep_steps = img_in.unbind(1), post_in.unbind(1), keep.unbind(1)
+        any_first = is_first.any(0).tolist()  # one host read; rows without an episode start skip the reset
 
         deter = embed.new_zeros(B, self.deter_size)
         stoch = embed.new_zeros(B, self.stoch_size)
         deters, stochs, means, stds = [], [], [], []
         for t in range(T):
-            k = keep[:, t]
-            deter, stoch = deter * k, stoch * k
-            deter = self.gru_step(deter, stoch, img_in[:, t])
-            mean, std = self.posterior(deter, post_in[:, t])
+            if any_first[t]:
+                k = keep_steps[t]
+                deter, stoch = deter * k, stoch * k
+            deter = self.gru_step(deter, stoch, img_steps[t])
+            mean, std = self.posterior(deter, post_steps[t])
             stoch = mean + std * noise[t] if noise is not None else mean
             deters.append(deter)
             stochs.append(stoch)
@@ -413,10 +469,10 @@ class WorldModel(nn.Module):
 
     def predict_reward(self, feat: th.Tensor) -> th.Tensor:
         """Reward in env units (the head regresses the symlog reward)."""
-        return symexp(self.reward_head(feat).squeeze(-1))
+        return symexp(run_mlp(self.reward_head, feat).squeeze(-1))
 
     def continue_prob(self, feat: th.Tensor) -> th.Tensor:
-        return th.sigmoid(self.continue_head(feat).squeeze(-1))
+        return th.sigmoid(run_mlp(self.continue_head, feat).squeeze(-1))
 
     def loss(
         self,
@@ -444,10 +500,10 @@ class WorldModel(nn.Module):
 
         recon = self.decoder.loss(feat, observations).mean()
         valid = 1.0 - is_first.float()
-        reward_err = (self.reward_head(feat).squeeze(-1) - symlog(rewards.float())) ** 2
+        reward_err = (run_mlp(self.reward_head, feat).squeeze(-1) - symlog(rewards.float())) ** 2
         reward_loss = 0.5 * (reward_err * valid).sum() / valid.sum().clamp(min=1.0)
         cont_target = 1.0 - is_terminal.float()
-        cont_loss = F.binary_cross_entropy_with_logits(self.continue_head(feat).squeeze(-1), cont_target)
+        cont_loss = F.binary_cross_entropy_with_logits(run_mlp(self.continue_head, feat).squeeze(-1), cont_target)
 
         pm, ps = states.post_mean, states.post_std
         qm, qs = states.prior_mean, states.prior_std

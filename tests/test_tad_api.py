@@ -275,3 +275,57 @@ def test_suite_pixel_env(tmp_path):
     eval_env = RewardObservationWrapper(gym.make("TadCheetahSpeed-v0", obs_type="pixels", split="test"))
     obs = _obs_sequence(eval_env, np.zeros((3, 6), np.float32))
     np.testing.assert_array_equal(_rollout(loaded, obs), _rollout(model, obs))
+
+
+def test_actor_act_draws_what_forward_draws():
+    """Acting skips the log-probability but samples the same action from the same random stream."""
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
+    actor = model.policy.actor
+    feat = th.randn(5, 20, generator=th.Generator().manual_seed(0))
+    th.manual_seed(3)
+    sampled, _ = actor(feat)
+    th.manual_seed(3)
+    th.testing.assert_close(actor.act(feat), sampled)
+    th.testing.assert_close(actor.act(feat, deterministic=True), actor(feat, deterministic=True)[0])
+
+
+def test_imagination_rewards_are_the_reward_heads():
+    """With reward_input='gru' the imagined rewards come from the per-step reward head (no second pass over the
+    trajectory): the logged imagined reward equals the reward head on the imagined features."""
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **{**TINY, "learning_starts": 100})
+    model.learn(100)
+    captured = {}
+    wm = model.policy.world_model
+    original = wm.predict_reward
+
+    def spy(feat):
+        out = original(feat)
+        captured.setdefault("calls", []).append(feat.shape)
+        return out
+
+    wm.predict_reward = spy  # type: ignore[method-assign]
+    model.train(gradient_steps=1, batch_size=model.batch_size)
+    # one (n, F) call per imagined step and none over the whole (H + 1, n, F) trajectory
+    assert len(captured["calls"]) == model.imagination_horizon
+    assert all(len(shape) == 2 for shape in captured["calls"])
+    assert np.isfinite(model.logger.name_to_value["train/imagined_reward"])
+
+
+def test_predict_obs_errors_and_pixel_strides():
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
+    env = RewardObservationWrapper(ToySpeedEnv())
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="'obs'"):
+        model.predict({"prev_reward": obs["prev_reward"]})
+    reversed_obs = {k: np.ascontiguousarray(v[::-1])[::-1] for k, v in obs.items()}  # negative strides
+    np.testing.assert_array_equal(model.predict(reversed_obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_predict_state_does_not_alias_the_observation():
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
+    obs, _ = RewardObservationWrapper(ToySpeedEnv()).reset(seed=0)
+    obs = {k: np.array(v, dtype=np.float32) for k, v in obs.items()}
+    obs["prev_reward"][:] = 0.25
+    _, state = model.predict(obs, deterministic=True)
+    obs["prev_reward"][:] = 7.0  # an env that reuses its observation buffer
+    assert state[3][0, 0] == np.float32(0.25)

@@ -182,3 +182,75 @@ def test_observation_layout_errors_name_the_problem():
         )
     )
     assert layout.image_keys == ("pixels",) and layout.vector_keys == ("state",) and layout.vector_dim == 5
+
+
+# --------------------------------------------------------------------------- fast paths (issue 6): same arithmetic
+@pytest.mark.parametrize("rows", [2, 300])  # below and above the exp-based ELU's size threshold
+def test_elu_matches_torch_values_and_gradients(rows):
+    from sb3_tad.world_model import elu
+
+    x = (th.randn(rows, 128, generator=th.Generator().manual_seed(0)) * 3).requires_grad_(True)
+    x.data[0, :4] = th.tensor([0.0, -1e-8, 1e-8, -30.0])  # the kink, tiny values either side, saturation
+    grad = th.randn(rows, 128, generator=th.Generator().manual_seed(1))
+    out = elu(x)
+    (got,) = th.autograd.grad(out, x, grad)
+    ref = th.nn.functional.elu(x)
+    (want,) = th.autograd.grad(ref, x, grad)
+    th.testing.assert_close(out, ref, rtol=0, atol=1e-7)
+    th.testing.assert_close(got, want, rtol=1e-6, atol=1e-6)
+    assert bool((out[x > 0] == x[x > 0]).all()), "the positive side must be exactly the identity"
+
+
+def test_run_mlp_equals_module_call():
+    from sb3_tad.world_model import mlp, run_mlp
+
+    net = mlp(6, 3, 200, 2)
+    x = th.randn(40, 6, generator=th.Generator().manual_seed(0))
+    th.testing.assert_close(run_mlp(net, x), net(x), rtol=1e-6, atol=1e-6)
+    other = th.nn.Sequential(th.nn.Linear(6, 5), th.nn.Tanh(), th.nn.Linear(5, 2))  # other layers go through __call__
+    th.testing.assert_close(run_mlp(other, x), other(x))
+
+
+def _reference_observe(rssm: RSSM, embed, actions, rewards, is_first):
+    """observe() written step by step with module calls and per-step indexing (the straightforward form)."""
+    B_, T_, _ = embed.shape
+    deter, stoch = th.zeros(B_, rssm.deter_size), th.zeros(B_, rssm.stoch_size)
+    prev_r = th.zeros(B_, 1)
+    deters, means = [], []
+    for t in range(T_):
+        k = 1.0 - is_first[:, t : t + 1]
+        deter, stoch, prev_r = deter * k, stoch * k, prev_r * k
+        x = rssm.img_in_stoch(stoch) + rssm.img_in_action(actions[:, t] * k)
+        if rssm.reward_input == "gru":
+            x = x + rssm.img_in_reward(symlog(prev_r))
+        deter = rssm.gru(th.nn.functional.elu(x), deter)
+        y = rssm.post_in_deter(deter) + rssm.post_in_embed(embed[:, t])
+        if rssm.reward_input == "posterior":
+            y = y + rssm.post_in_reward(symlog(rewards[:, t : t + 1]))
+        mean, _ = rssm.post_out(th.nn.functional.elu(y)).chunk(2, -1)
+        stoch = mean
+        prev_r = rewards[:, t : t + 1]
+        deters.append(deter)
+        means.append(mean)
+    return th.stack(deters, 1), th.stack(means, 1)
+
+
+@pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
+def test_observe_matches_step_by_step_reference(reward_input):
+    """The batched/unbound/skipped-reset filtering computes what the plain per-step loop computes, and its
+    gradients reach the embedding of every step."""
+    th.manual_seed(0)
+    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input)
+    embed, actions, rewards, is_first = _inputs()
+    is_first[1, 3] = 1  # a mid-sequence episode start in one row only
+    actions[1, 3] = 0
+    rewards[1, 3] = 0
+    embed.requires_grad_(True)
+    out = rssm.observe(embed, actions, rewards, is_first, sample=False)
+    deter, mean = _reference_observe(rssm, embed, actions, rewards, is_first)
+    th.testing.assert_close(out.deter, deter)
+    th.testing.assert_close(out.post_mean, mean)
+    (g,) = th.autograd.grad(out.post_mean.sum(), embed)
+    (g_ref,) = th.autograd.grad(mean.sum(), embed)
+    th.testing.assert_close(g, g_ref)
+    assert bool((g.abs().sum(-1) > 0).all())

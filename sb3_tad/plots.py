@@ -1,0 +1,481 @@
+"""Figures: learning curves, speed against time per task, latent embeddings, real vs imagined frames.
+
+* :func:`plot_learning_curves`: return vs env steps, train and test panels, mean +- std over seeds
+  (what :mod:`sb3_tad.harness` writes as ``learning_curves.png``);
+* :func:`speed_traces` + :func:`plot_speed_vs_time`: the agent's speed per step in each task, with
+  the task's target speed dashed (the paper's "speed vs timestep" figure);
+* :func:`collect_latents` + :func:`plot_latent_embedding`: a 2-D t-SNE / PCA of the recurrent state
+  coloured by task (the paper's t-SNE figure). For TAD the state is the world model's ``[h, s]``;
+  any recurrent SB3 model works (RecurrentPPO: its LSTM hidden state);
+* :func:`imagine_frames` + :func:`plot_frame_strip`: a pixel TAD run's real frames against the world
+  model's open-loop prediction (posterior on the first ``context`` frames, then the prior with the
+  real actions), as in Dreamer's videos.
+
+Command line (a saved run, found like ``python -m sb3_tad.evaluation`` finds it)::
+
+    python -m sb3_tad.plots speed   --algo tad --env TadCheetahSpeed-v0 -f logs --out speed.png
+    python -m sb3_tad.plots latents --algo tad --env TadCheetahSpeed-v0 -f logs --out tsne.png
+    python -m sb3_tad.plots frames  --algo tad --env TadCheetahSpeed-v0 -f logs --out frames.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_tad.evaluation import EnvSpec, make_eval_env
+
+SPEED_TARGET_KEYS = ("a", "velocity", "speed", "goal_velocity")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: works on headless machines and in worker processes
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    _pyplot().close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------- learning curves
+def plot_learning_curves(
+    curves: Mapping[str, Sequence[Sequence[Mapping[str, Any]]]],
+    path: str | os.PathLike,
+    splits: Sequence[str] = ("train", "test"),
+    title: str | None = None,
+) -> Path:
+    """Return vs env steps per split, one line per algorithm (mean over seeds, +- std shaded).
+
+    :param curves: label -> one curve per seed; a curve is a list of points
+        ``{"timesteps": t, "train": mean, "test": mean, ...}`` (the harness's ``curve.jsonl``)
+    :param path: PNG to write
+    :param splits: one panel per split
+    :param title: figure title
+    """
+    if not curves:
+        raise ValueError("no curves to plot")
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(splits), figsize=(5.5 * len(splits), 4), squeeze=False)
+    for ax, split in zip(axes[0], splits):
+        for label, seeds in curves.items():
+            seeds = [c for c in seeds if c]
+            if not seeds:
+                continue
+            # Seeds evaluate at the same steps; an unfinished seed shortens the common prefix.
+            steps = sorted(set.intersection(*(set(p["timesteps"] for p in c) for c in seeds)))
+            if not steps:
+                continue
+            values = np.array([[next(p[split] for p in c if p["timesteps"] == t) for t in steps] for c in seeds])
+            mean, std = values.mean(0), values.std(0)
+            (line,) = ax.plot(steps, mean, marker="o" if len(steps) < 15 else None, label=f"{label} ({len(seeds)})")
+            ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        ax.set_title(f"{split} tasks")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("zero-shot return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- rollouts per task
+def _rollout_per_task(
+    model: BaseAlgorithm,
+    env: EnvSpec,
+    split: str,
+    on_step: Callable[[int, np.ndarray, Any, dict[str, Any]], None],
+    max_steps: int | None,
+    deterministic: bool,
+    seed: int,
+    env_kwargs: Mapping[str, Any] | None,
+    wrapper_class: Callable[[gym.Env], gym.Env] | None,
+    vec_normalize: Any = None,
+) -> list[Any]:
+    """One episode in every task of ``split`` at once (env ``i`` pinned to task ``i``).
+
+    ``on_step(step, active_envs, state, infos)`` sees the model's state after each ``predict`` and the
+    infos of the step. Returns the split's tasks.
+    """
+    probe = make_eval_env(env, split, None, 1, env_kwargs)
+    tasks = probe.get_attr("task_distribution")[0].tasks(split)
+    probe.close()
+    venv = make_eval_env(env, split, model.observation_space, len(tasks), env_kwargs, wrapper_class, vec_normalize)
+    try:
+        for k in range(len(tasks)):
+            venv.env_method("pin_task", k, indices=[k])
+        venv.seed(seed)
+        obs = venv.reset()
+        state, starts = None, np.ones(len(tasks), dtype=bool)
+        active = np.ones(len(tasks), dtype=bool)
+        step = 0
+        while active.any() and (max_steps is None or step < max_steps):
+            action, state = model.predict(obs, state=state, episode_start=starts, deterministic=deterministic)
+            obs, _, done, infos = venv.step(action)
+            starts = np.zeros(len(tasks), dtype=bool)
+            on_step(step, active.copy(), state, infos)
+            active &= ~done
+            step += 1
+    finally:
+        venv.close()
+    return list(tasks)
+
+
+# ----------------------------------------------------------------------------- speed vs time
+class SpeedInfoWrapper(gym.Wrapper):
+    """Adds ``info["speed"]``, read right after each step (before a VecEnv's auto-reset).
+
+    The speed is ``info["x_velocity"]`` (Gymnasium MuJoCo), else dm_control's ``physics.speed()``
+    (cheetah) or ``physics.horizontal_velocity()`` (walker), else ``speed_fn(env)``.
+
+    :param env: the env
+    :param speed_fn: ``f(unwrapped env) -> float`` for envs none of the above covers
+    """
+
+    def __init__(self, env: gym.Env, speed_fn: Callable[[gym.Env], float] | None = None) -> None:
+        super().__init__(env)
+        self.speed_fn = speed_fn
+
+    def _speed(self, info: Mapping[str, Any]) -> float:
+        if self.speed_fn is not None:
+            return float(self.speed_fn(self.env.unwrapped))
+        if "x_velocity" in info:
+            return float(info["x_velocity"])
+        physics = getattr(self.env.unwrapped, "physics", None)
+        for name in ("speed", "horizontal_velocity"):
+            if physics is not None and hasattr(physics, name):
+                return float(getattr(physics, name)())
+        raise ValueError(
+            f"cannot read a speed from {self.env.unwrapped}: no info['x_velocity'] and no physics.speed() / "
+            "horizontal_velocity(); pass speed_fn"
+        )
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info = dict(info)
+        info["speed"] = self._speed(info)
+        return obs, reward, terminated, truncated, info
+
+
+def speed_traces(
+    model: BaseAlgorithm,
+    env: EnvSpec,
+    split: str = "test",
+    max_steps: int | None = None,
+    deterministic: bool = True,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+    wrapper_class: Callable[[gym.Env], gym.Env] | None = None,
+    speed_fn: Callable[[gym.Env], float] | None = None,
+    vec_normalize: Any = None,
+) -> dict[str, dict[str, Any]]:
+    """The agent's speed at every step of one zero-shot episode per task.
+
+    :return: task name -> ``{"speed": array (T,), "target": float or None}``; the target is the
+        task's ``a`` / ``velocity`` parameter when it has one
+    """
+
+    def wrap(e: gym.Env) -> gym.Env:
+        return SpeedInfoWrapper(wrapper_class(e) if wrapper_class is not None else e, speed_fn)
+
+    speeds: dict[int, list[float]] = {}
+
+    def on_step(step: int, active: np.ndarray, state: Any, infos: Sequence[dict[str, Any]]) -> None:
+        for i in np.flatnonzero(active):
+            speeds.setdefault(int(i), []).append(float(infos[i]["speed"]))
+
+    tasks = _rollout_per_task(model, env, split, on_step, max_steps, deterministic, seed, env_kwargs, wrap, vec_normalize)
+    out = {}
+    for k, task in enumerate(tasks):
+        target = next((float(task.params[key]) for key in SPEED_TARGET_KEYS if key in task.params), None)
+        out[task.name] = {"speed": np.asarray(speeds.get(k, [])), "target": target}
+    return out
+
+
+def plot_speed_vs_time(traces: Mapping[str, Mapping[str, Any]], path: str | os.PathLike, title: str | None = None) -> Path:
+    """Speed against time step, one colour per task; the target speed dashed in the same colour."""
+    if not traces:
+        raise ValueError("no speed traces to plot")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, trace in traces.items():
+        (line,) = ax.plot(np.arange(len(trace["speed"])), trace["speed"], label=name, linewidth=1.2)
+        if trace.get("target") is not None:
+            ax.axhline(trace["target"], color=line.get_color(), linestyle="--", linewidth=1)
+    ax.set_xlabel("time step")
+    ax.set_ylabel("speed")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "speed vs time step (dashed: target)")
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- latent embedding
+def latent_from_state(model: BaseAlgorithm, state: Any) -> np.ndarray:
+    """The recurrent state of each env as one vector, shape ``(n_envs, D)``.
+
+    TAD / Dreamer: the world model's features ``[h, s]``; RecurrentPPO: the actor LSTM's hidden state.
+    """
+    from sb3_tad.policies import TADPolicy
+
+    if isinstance(getattr(model, "policy", None), TADPolicy):
+        deter, stoch = state[0], state[1]
+        return np.concatenate([np.asarray(deter), np.asarray(stoch)], axis=-1)
+    if state is None:
+        raise TypeError(f"{type(model).__name__} is not recurrent (predict returns no state): there is no latent to embed")
+    hidden = np.asarray(state[0])  # sb3-contrib: (n_layers, n_envs, hidden)
+    if hidden.ndim != 3:
+        raise TypeError(f"unsupported recurrent state of {type(model).__name__}: first array has shape {hidden.shape}")
+    return hidden.transpose(1, 0, 2).reshape(hidden.shape[1], -1)
+
+
+def collect_latents(
+    model: BaseAlgorithm,
+    env: EnvSpec,
+    split: str = "test",
+    skip: int = 10,
+    max_steps: int | None = None,
+    deterministic: bool = True,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+    wrapper_class: Callable[[gym.Env], gym.Env] | None = None,
+    vec_normalize: Any = None,
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Latents of one zero-shot episode per task.
+
+    :param skip: steps dropped at the start of each episode (the latent has not seen a reward yet)
+    :return: ``(latents (N, D), task index (N,), task names)``
+    """
+    latents: list[np.ndarray] = []
+    labels: list[int] = []
+
+    def on_step(step: int, active: np.ndarray, state: Any, infos: Sequence[dict[str, Any]]) -> None:
+        z = latent_from_state(model, state)  # every step, so a non-recurrent model fails at once
+        if step < skip:
+            return
+        for i in np.flatnonzero(active):
+            latents.append(z[i])
+            labels.append(int(i))
+
+    tasks = _rollout_per_task(model, env, split, on_step, max_steps, deterministic, seed, env_kwargs, wrapper_class, vec_normalize)
+    if not latents:
+        raise ValueError(f"no latents collected: episodes are not longer than skip={skip} steps")
+    return np.stack(latents), np.asarray(labels), [t.name for t in tasks]
+
+
+def embed_2d(latents: np.ndarray, method: str = "tsne", seed: int = 0) -> np.ndarray:
+    """2-D t-SNE (perplexity capped for small sets) or PCA of ``latents`` ``(N, D)``."""
+    from sklearn.decomposition import PCA
+    from sklearn.manifold import TSNE
+
+    latents = np.asarray(latents, dtype=np.float64)
+    if latents.ndim != 2 or latents.shape[0] < 3:
+        raise ValueError(f"need at least 3 latents of shape (N, D), got {latents.shape}")
+    if method == "pca":
+        return PCA(n_components=2, random_state=seed).fit_transform(latents)
+    if method == "tsne":
+        perplexity = float(min(30.0, (latents.shape[0] - 1) / 3))
+        return TSNE(n_components=2, perplexity=perplexity, init="pca", random_state=seed).fit_transform(latents)
+    raise ValueError(f"unknown method {method!r}: expected 'tsne' or 'pca'")
+
+
+def plot_latent_embedding(
+    latents: np.ndarray,
+    labels: np.ndarray,
+    path: str | os.PathLike,
+    names: Sequence[str] | None = None,
+    method: str = "tsne",
+    title: str | None = None,
+    seed: int = 0,
+) -> Path:
+    """Scatter of the 2-D embedding of ``latents``, coloured by task."""
+    xy = embed_2d(latents, method, seed)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    for k in np.unique(labels):
+        sel = labels == k
+        ax.scatter(xy[sel, 0], xy[sel, 1], s=6, alpha=0.7, label=names[k] if names is not None else f"task {k}")
+    ax.legend(fontsize=8, markerscale=2)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title or f"{method.upper()} of the latent, coloured by task")
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- imagined frames
+def imagine_frames(
+    model: BaseAlgorithm,
+    env: EnvSpec,
+    split: str = "test",
+    task_id: int = 0,
+    context: int = 5,
+    horizon: int = 15,
+    image_key: str | None = None,
+    deterministic: bool = True,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Real frames of an episode and the world model's open-loop prediction of them.
+
+    The posterior filters the first ``context`` frames; from there the prior rolls forward with the
+    actions the agent really took (and, for ``reward_input="gru"``, its own predicted rewards), and the
+    decoder renders each imagined latent.
+
+    :return: ``(real, imagined)``, both uint8 ``(context + horizon, H, W, 3)``; the first ``context``
+        imagined frames are reconstructions
+    """
+    import torch as th
+
+    from sb3_tad.policies import TADPolicy
+
+    policy = getattr(model, "policy", None)
+    if not isinstance(policy, TADPolicy):
+        raise TypeError(f"imagined frames need a TAD-family model (a world model), got {type(model).__name__}")
+    wm = policy.world_model
+    keys = list(wm.decoder.cnns.keys())
+    if not keys:
+        raise ValueError("the model was trained on state observations: there are no frames to imagine (use a pixel env)")
+    key = image_key or keys[0]
+    if key not in keys:
+        raise ValueError(f"unknown image key {key!r}: the decoder renders {keys}")
+    if context < 1 or horizon < 1:
+        raise ValueError(f"context and horizon must be >= 1, got {context} and {horizon}")
+
+    venv = make_eval_env(env, split, model.observation_space, 1, env_kwargs)
+    steps = context + horizon
+    obs_seq: list[dict[str, np.ndarray]] = []
+    actions: list[np.ndarray] = []
+    try:
+        venv.env_method("pin_task", task_id, indices=[0])
+        venv.seed(seed)
+        obs = venv.reset()
+        state, start = None, np.ones(1, dtype=bool)
+        for _ in range(steps):
+            obs_seq.append({k: np.asarray(v)[0] for k, v in obs.items()})
+            action, state = model.predict(obs, state=state, episode_start=start, deterministic=deterministic)
+            # The RSSM's action input of the next row is the scaled action the policy took.
+            actions.append(np.asarray(state[2])[0].copy())
+            obs, _, done, _ = venv.step(action)
+            start = np.zeros(1, dtype=bool)
+            if done[0]:
+                break
+    finally:
+        venv.close()
+    T = len(obs_seq)
+    if T <= context:
+        raise ValueError(f"the episode ended after {T} steps, not longer than context={context}")
+
+    device = policy.device
+    with th.no_grad():
+        batch = {k: th.as_tensor(np.stack([o[k] for o in obs_seq]))[None].to(device) for k in obs_seq[0]}
+        # Row t's action input is the action taken at t-1 (zero at the first row).
+        act = np.zeros((1, T, policy.action_dim), np.float32)
+        act[0, 1:] = np.stack(actions[: T - 1])
+        act_t = th.as_tensor(act, device=device)
+        rewards = batch["prev_reward"].float().reshape(1, T)
+        is_first = th.zeros(1, T, device=device)
+        is_first[0, 0] = 1.0
+        embed = wm.encoder(batch, (1, T))
+        rssm = wm.rssm
+        post = rssm.observe(embed[:, :context], act_t[:, :context], rewards[:, :context], is_first[:, :context], sample=False)
+        deter, stoch = post.deter[:, -1], post.stoch[:, -1]
+        feats = [wm.features(post.deter[0], post.stoch[0])]  # (context, F) reconstructions
+        attached_reward = rewards[:, context - 1 : context]
+        for t in range(context, T):
+            gru_reward = attached_reward if rssm.img_in_reward is not None else None
+            deter = rssm.gru_step(deter, stoch, rssm.img_inputs(act_t[:, t], gru_reward))
+            mean, _ = rssm.prior(deter)
+            stoch = mean
+            feat = wm.features(deter, stoch)
+            attached_reward = wm.predict_reward(feat).reshape(1, 1)
+            feats.append(feat)
+        all_feat = th.cat(feats, 0)  # (T, F)
+        pred = wm.decoder.cnns[key](all_feat)  # (T, C, H, W) in [-0.5, 0.5]
+    imagined = ((pred.clamp(-0.5, 0.5) + 0.5) * 255).round().byte().permute(0, 2, 3, 1).cpu().numpy()
+    real = np.stack([o[key] for o in obs_seq])
+    if real.shape[1] in (1, 3) and real.shape[-1] not in (1, 3):  # channel-first observations
+        real = real.transpose(0, 2, 3, 1)
+    return real.astype(np.uint8), imagined
+
+
+def plot_frame_strip(real: np.ndarray, imagined: np.ndarray, path: str | os.PathLike, context: int | None = None, every: int = 1) -> Path:
+    """Two rows of frames: real (top) and imagined (bottom); a red line marks where imagination starts."""
+    if real.shape != imagined.shape:
+        raise ValueError(f"real {real.shape} and imagined {imagined.shape} frames differ in shape")
+    idx = np.arange(0, len(real), every)
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, len(idx), figsize=(1.2 * len(idx), 2.7), squeeze=False)
+    for col, t in enumerate(idx):
+        for row, frames in enumerate((real, imagined)):
+            ax = axes[row][col]
+            ax.imshow(frames[t].squeeze())
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if context is not None and t == context:
+                for spine in ax.spines.values():
+                    spine.set_color("red")
+                    spine.set_linewidth(2)
+        axes[0][col].set_title(str(t), fontsize=7)
+    axes[0][0].set_ylabel("real", fontsize=8)
+    axes[1][0].set_ylabel("imagined", fontsize=8)
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- command line
+def main(argv: Sequence[str] | None = None) -> Path:
+    """Draw a figure of a saved run: ``speed``, ``latents`` or ``frames``."""
+    parser = argparse.ArgumentParser(prog="python -m sb3_tad.plots", description=main.__doc__)
+    parser.add_argument("figure", choices=["speed", "latents", "frames"])
+    parser.add_argument("--algo", required=True)
+    parser.add_argument("--env", required=True)
+    parser.add_argument("--model", default=None, help="a .zip (default: found in the rl_zoo3 log folder)")
+    parser.add_argument("-f", "--folder", default="logs")
+    parser.add_argument("--exp-id", type=int, default=0)
+    parser.add_argument("--load-best", action="store_true")
+    parser.add_argument("--split", default="test", choices=["train", "test"])
+    parser.add_argument("--method", default="tsne", choices=["tsne", "pca"], help="latents: embedding method")
+    parser.add_argument("--task-id", type=int, default=0, help="frames: task to imagine")
+    parser.add_argument("--max-steps", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", required=True, help="PNG to write")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+
+    import tad_envs  # noqa: F401
+
+    from sb3_tad.evaluation import load_run
+
+    model, kw = load_run(args.algo, args.env, args.model, args.folder, args.exp_id, args.load_best)
+    common = {"seed": args.seed, "env_kwargs": kw["env_kwargs"]}
+    if args.figure == "speed":
+        traces = speed_traces(model, args.env, args.split, args.max_steps, wrapper_class=kw["wrapper_class"],
+                              vec_normalize=kw["vec_normalize"], **common)
+        path = plot_speed_vs_time(traces, args.out, title=f"{args.algo} on {args.env} ({args.split})")
+    elif args.figure == "latents":
+        z, labels, names = collect_latents(model, args.env, args.split, max_steps=args.max_steps,
+                                           wrapper_class=kw["wrapper_class"], vec_normalize=kw["vec_normalize"], **common)
+        path = plot_latent_embedding(z, labels, args.out, names, args.method, title=f"{args.algo} on {args.env} ({args.split})")
+    else:
+        real, imagined = imagine_frames(model, args.env, args.split, args.task_id, **common)
+        path = plot_frame_strip(real, imagined, args.out, context=5)
+    print(f"wrote {path}")
+    return path
+
+
+if __name__ == "__main__":
+    main()

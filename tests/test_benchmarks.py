@@ -1,0 +1,75 @@
+"""Smoke tests of the benchmarks: each runs at tiny sizes and writes results with the documented schema."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `benchmarks` is a folder of scripts, not installed
+
+from benchmarks import throughput, time_to_result  # noqa: E402
+
+
+def test_throughput_tiny_writes_schema(tmp_path: Path) -> None:
+    out = tmp_path / "throughput.json"
+    throughput.run(out, tiny=True, configs=["a_dreamer_pytorch", "b_cpu_default"], env_ids=["TadPendulumAngle-v0"], pixels=False, threads=1)
+    data = json.loads(out.read_text())
+    assert data["schema_version"] == throughput.SCHEMA_VERSION and data["mode"] == "tiny"
+    assert data["machine"]["torch_threads"] == 1 and len(data["machine"]["load_avg_start"]) == 3
+    assert data["square_matmul_gflops"] > 0
+    assert set(data["update"]) == {"a_dreamer_pytorch", "b_cpu_default"}
+    for r in data["update"].values():
+        parts = ("total", "world_model", "actor", "critic", "other")
+        assert set(r["seconds"]) == set(parts) and set(r["gflop"]) == set(parts)
+        s = r["seconds"]
+        assert 0 < s["total"]["p10"] <= s["total"]["median"] <= s["total"]["p90"]
+        for part in ("world_model", "actor", "critic"):
+            assert s[part]["median"] > 0 and r["gflop"][part] > 0
+        # the split accounts for the whole update (the remainder is replay sampling and logging, small)
+        assert 0 <= s["other"]["median"] < s["total"]["median"]
+        assert r["gflop"]["other"] == pytest.approx(0.0, abs=1e-9)
+        # the reference replays exactly the FLOP-carrying ops the counter saw in one update
+        assert r["reference"]["flops"] == pytest.approx(r["gflop"]["total"] * 1e9, rel=1e-6)
+        assert r["reference"]["gflops_per_s"] > 0 and r["achieved_gflops_per_s"] > 0
+        assert r["fraction_of_reference"] == pytest.approx(r["achieved_gflops_per_s"] / r["reference"]["gflops_per_s"])
+    assert {(a["n_envs"], a["deterministic"]) for a in data["acting"]} == {(1, True), (1, False), (8, True), (8, False)}
+    assert all(a["ms_per_env_step"] > 0 for a in data["acting"])
+    (env,) = data["env_steps"]
+    assert env["env"] == "TadPendulumAngle-v0" and env["error"] is None and env["steps_per_s"] > 0
+    (state,) = data["memory"]["replay"]
+    assert state["obs"] == "state" and not state["stores_next_obs"] and state["bytes_per_step"] > 0
+    assert data["memory"]["peak_rss_mb"] > 0
+    assert set(data["targets"]) >= {"dreamer_sizes_flops_fraction_ge_0.9", "cpu_default_5x_cheaper", "1m_state_steps_le_0.5gb"}
+    assert "| b_cpu_default |" in out.with_suffix(".md").read_text()
+
+
+def test_throughput_rejects_unknown_config(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unknown update configs"):
+        throughput.run(tmp_path / "x.json", tiny=True, configs=["nope"], pixels=False)
+
+
+def test_time_to_result_tiny_writes_and_resumes(tmp_path: Path) -> None:
+    tiny = {
+        "learning_starts": 20, "batch_size": 2, "seq_len": 4, "imagination_batch": 4, "imagination_horizon": 3,
+        "policy_kwargs": {"deter_size": 8, "stoch_size": 4, "hidden_size": 8},
+    }  # fmt: skip
+    args = [
+        "--seeds", "0", "--budget-minutes", "5", "--eval-every", "30", "--n-eval-episodes", "1", "--threads", "1",
+        "--out-dir", str(tmp_path), "--env-kwargs", json.dumps({"episode_steps": 20}), "--tad-kwargs", json.dumps(tiny),
+    ]  # fmt: skip
+    time_to_result.main([*args, "--max-env-steps", "30"])
+    state = json.loads((tmp_path / "seed0" / "state.json").read_text())
+    assert state["env_steps"] == 30 and not state["finished"] and state["stop_reason"] == "max_env_steps"
+    assert (tmp_path / "seed0" / "model.zip").exists() and (tmp_path / "seed0" / "replay.pkl").exists()
+    # resuming continues from the checkpoint: the step count and the training clock keep growing
+    summary = time_to_result.main([*args, "--max-env-steps", "60"])
+    lines = [json.loads(x) for x in (tmp_path / "seed0" / "progress.jsonl").read_text().splitlines()]
+    assert [x["env_steps"] for x in lines] == [30, 60]
+    assert lines[1]["train_minutes"] > lines[0]["train_minutes"] and lines[1]["n_updates"] > lines[0]["n_updates"]
+    assert {"test_return", "per_task", "load_avg"} <= set(lines[0])
+    assert summary["n_seeds"] == 1 and summary["n_reached"] == 0 and summary["mean_minutes_to_target"] is None
+    assert json.loads((tmp_path / "summary.json").read_text())["target"] == 800.0
+    assert not list(tmp_path.rglob("*.tmp*"))  # atomic writes leave no temporary files behind

@@ -1,0 +1,200 @@
+"""The comparison harness (tiny grid, resume, table) and the figures of sb3_tad.plots."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sb3_contrib import RecurrentPPO
+from stable_baselines3 import SAC
+from test_evaluation import TEST_SPEEDS, PixelPointSpeedEnv, PointSpeedEnv  # the toy task distribution
+
+from sb3_tad import harness, plots
+
+ENV_ID = "TadPendulumAngle-v0"
+EPISODE = {"episode_steps": 20}  # 10 agent steps at action repeat 2
+TINY = {
+    "sac": {"learning_starts": 20, "buffer_size": 500, "batch_size": 16, "policy_kwargs": "dict(net_arch=[16])"},
+    "ppo": {"n_envs": 1, "n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": "dict(net_arch=[16])",
+            "normalize": True},
+    "tad": {"learning_starts": 20, "buffer_size": 500, "batch_size": 2, "seq_len": 4, "imagination_batch": 8,
+            "imagination_horizon": 3, "train_freq": 10, "policy_kwargs": "dict(deter_size=16, stoch_size=4, hidden_size=16)"},
+}
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+toy = functools.partial(PointSpeedEnv, episode_steps=20)
+pixel_toy = functools.partial(PixelPointSpeedEnv, episode_steps=20)
+
+
+def _is_png(path: Path) -> bool:
+    return path.is_file() and path.stat().st_size > 1000 and path.read_bytes()[:8] == PNG_MAGIC
+
+
+# ----------------------------------------------------------------------------- the grid
+def test_tiny_grid_writes_table_json_and_png(tmp_path):
+    lines: list[str] = []
+    summary = harness.run_grid(
+        ["sac", "ppo"], [0, 1], ENV_ID, 64, tmp_path, max_workers=2, hyperparams={a: TINY[a] for a in ("sac", "ppo")}, eval_freq=32,
+        eval_episodes=1, final_episodes=1, env_kwargs=EPISODE, status_every=1.0, log=lines.append,
+    )
+    table = (tmp_path / "results.md").read_text()
+    assert "| distribution | SAC train / test | PPO train / test |" in table and f"| {ENV_ID} |" in table
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert len(data["jobs"]) == 4 and not any("error" in j for j in data["jobs"])
+    for algo in ("sac", "ppo"):
+        row = summary["algorithms"][algo]
+        per_seed = row["test"]["per_seed"]
+        assert len(per_seed) == 2 and row["test"]["mean"] == pytest.approx(np.mean(per_seed))
+        assert row["test"]["std"] == pytest.approx(np.std(per_seed))
+    for job in data["jobs"]:
+        steps = [p["timesteps"] for p in job["curve"]]
+        assert steps[0] == 0 and steps[-1] >= 64 and steps == sorted(steps)
+        assert len(job["final"]["train"]["tasks"]) == 4 and len(job["final"]["test"]["tasks"]) == 2
+    assert _is_png(tmp_path / "learning_curves.png")
+    assert any("4/4 done" in line for line in lines)  # progress was shown
+
+    # Rerunning skips every finished job and rewrites identical numbers.
+    lines.clear()
+    again = harness.run_grid(["sac", "ppo"], [0, 1], ENV_ID, 64, tmp_path, hyperparams={a: TINY[a] for a in ("sac", "ppo")}, eval_freq=32,
+                             eval_episodes=1, final_episodes=1, env_kwargs=EPISODE, log=lines.append)
+    assert "(4 already finished)" in lines[0] and again == summary
+
+
+def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
+    job = harness.Job("tad", 0, ENV_ID, 40, str(tmp_path), eval_freq=20, eval_episodes=1, final_episodes=1,
+                      hyperparams=TINY["tad"], env_kwargs=EPISODE)
+    first = harness.run_job(job)
+    assert [p["timesteps"] for p in first["curve"]] == [0, 20, 40] and first["resumed_from"] == 0
+    checkpoint = json.loads((job.dir / "checkpoint.json").read_text())
+    assert checkpoint["timesteps"] == 40 and (job.dir / checkpoint["folder"] / "replay_buffer.pkl").is_file()
+    # Simulate an interruption after the checkpoint at 40 steps: an unfinished job with a longer budget and
+    # a curve line written after the checkpoint (it must be dropped and redone).
+    (job.dir / "result.json").unlink()
+    with open(job.dir / "curve.jsonl", "a") as f:
+        f.write(json.dumps({"timesteps": 50, "train": 0.0, "test": 0.0}) + "\n")
+    longer = dataclasses.replace(job, n_timesteps=80)
+    second = harness.run_job(longer)
+    assert second["resumed_from"] == 40 and second["timesteps"] == 80
+    assert [p["timesteps"] for p in second["curve"]] == [0, 20, 40, 60, 80]
+    assert len([p for p in (job.dir).iterdir() if p.name.startswith("ckpt_")]) == 1  # older checkpoints removed
+    # The final model is saved in rl_zoo3's layout, so the figures (and enjoy) load it with its wrapper.
+    written = harness.write_figures([second], tmp_path, EPISODE)
+    assert [p.name for p in written] == ["latents_tad.png"] and _is_png(written[0])  # Pendulum: no speed figure
+
+
+def test_failed_job_is_reported_not_fatal(tmp_path):
+    bad = {"sac": {"learning_starts": 20, "buffer_size": 500, "not_an_argument": 1}}
+    summary = harness.run_grid(["sac"], [0], ENV_ID, 20, tmp_path, max_workers=1, hyperparams=bad, eval_freq=20,
+                               env_kwargs=EPISODE, log=lambda _: None)
+    assert summary["algorithms"]["sac"]["failed_seeds"] == [0]
+    assert "not_an_argument" in (tmp_path / "jobs" / "sac_s0" / "error.txt").read_text()
+    assert "| SAC | n/a | n/a | 0 | 0 |" in (tmp_path / "results.md").read_text()
+
+
+def test_markdown_table_layout_from_hand_made_numbers():
+    results = []
+    for seed, (train, test) in enumerate([(10.0, 4.0), (20.0, 8.0)]):
+        final = {s: {"mean": v, "few_shot_means": []} for s, v in (("train", train), ("test", test))}
+        results.append({"job": {"algo": "tad", "seed": seed}, "final": final})
+    summary = harness.summarize(results, ["tad"], "TadCheetahSpeed-v0", 1000)
+    table = harness.markdown_table(summary)
+    assert "| TadCheetahSpeed-v0 | 15.0 ± 5.0 / 6.0 ± 2.0 |" in table  # population std over seeds
+    assert "| TAD-CE | 15.0 ± 5.0 | 6.0 ± 2.0 | 2 | - |" in table
+
+
+def test_grid_inputs_are_checked():
+    with pytest.raises(ValueError, match="unknown algorithm"):
+        harness.make_jobs(["sacc"], [0], ENV_ID, 10, "out")
+    with pytest.raises(ValueError, match="duplicate"):
+        harness.make_jobs(["sac"], [0, 0], ENV_ID, 10, "out")
+    with pytest.raises(ValueError, match="not in the grid"):
+        harness.make_jobs(["sac"], [0], ENV_ID, 10, "out", hyperparams={"ppo": {"n_steps": 8}})
+    with pytest.raises(ValueError, match="max_workers must be >= 1"):
+        harness.run_grid(["sac"], [0], ENV_ID, 10, "out", max_workers=0)
+    with pytest.raises(ValueError, match="unknown backend"):
+        harness.run_grid(["sac"], [0], ENV_ID, 10, "out", backend="slurm")
+    assert harness._parse_overrides(["batch_size:64", "tad.seq_len:8", "policy:MlpPolicy"]) == {
+        "*": {"batch_size": 64, "policy": "MlpPolicy"}, "tad": {"seq_len": 8}}
+    with pytest.raises(ValueError, match="key:value"):
+        harness._parse_overrides(["batch_size=64"])
+
+
+def test_ray_backend_without_ray_says_how_to_install_it(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(ImportError, match=r'pip install "ray\[default\]"'):
+        harness.run_grid(["sac"], [0], ENV_ID, 10, tmp_path, backend="ray", log=lambda _: None)
+
+
+@pytest.mark.slow
+def test_ray_backend_runs_the_grid_locally(tmp_path):
+    pytest.importorskip("ray")
+    summary = harness.run_grid(["sac"], [0, 1], ENV_ID, 40, tmp_path, backend="ray", hyperparams={"sac": TINY["sac"]}, eval_freq=20,
+                               final_episodes=1, env_kwargs=EPISODE, log=lambda _: None)
+    assert len(summary["algorithms"]["sac"]["seeds"]) == 2 and _is_png(tmp_path / "learning_curves.png")
+
+
+# ----------------------------------------------------------------------------- figures
+class ConstantSpeed:
+    """A "model" that always asks for speed 0.4 (PointSpeedEnv's velocity is the action)."""
+
+    def __init__(self, observation_space):
+        self.observation_space = observation_space
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        n = len(obs)
+        return np.full((n, 1), 0.4, np.float32), None
+
+
+def test_speed_vs_time_per_task(tmp_path):
+    model = ConstantSpeed(toy().observation_space)
+    traces = plots.speed_traces(model, toy, split="test", speed_fn=lambda env: env._v)
+    assert list(traces) == [f"speed={v:g}" for v in TEST_SPEEDS]
+    for name, v in zip(traces, TEST_SPEEDS):
+        np.testing.assert_allclose(traces[name]["speed"], [0.4] * 20, atol=1e-6)
+        assert traces[name]["target"] == v
+    assert _is_png(plots.plot_speed_vs_time(traces, tmp_path / "speed.png"))
+    with pytest.raises(ValueError, match="pass speed_fn"):
+        plots.speed_traces(model, toy, split="test")
+
+
+def _tiny_tad(env):
+    from sb3_tad.tad import TAD
+
+    return TAD("MultiInputPolicy", env, learning_starts=10, batch_size=2, seq_len=4, imagination_batch=4,
+               imagination_horizon=2, buffer_size=200, seed=0,
+               policy_kwargs={"deter_size": 8, "stoch_size": 4, "hidden_size": 8, "cnn_depth": 4})
+
+
+def test_latent_embedding_of_tad_and_recurrent_ppo(tmp_path):
+    tad = _tiny_tad(toy())
+    z, labels, names = plots.collect_latents(tad, toy, split="test", skip=5)
+    assert z.shape == (len(TEST_SPEEDS) * 15, 8 + 4) and sorted(set(labels)) == list(range(len(TEST_SPEEDS)))
+    assert _is_png(plots.plot_latent_embedding(z, labels, tmp_path / "tsne.png", names, method="tsne"))
+    rppo = RecurrentPPO("MlpLstmPolicy", toy(), n_steps=8, batch_size=8, policy_kwargs={"lstm_hidden_size": 6})
+    z, labels, _ = plots.collect_latents(rppo, toy, split="train", skip=0)
+    assert z.shape == (5 * 20, 6)
+    assert _is_png(plots.plot_latent_embedding(z, labels, tmp_path / "pca.png", method="pca"))
+    sac = SAC("MlpPolicy", toy(), buffer_size=10)
+    with pytest.raises(TypeError, match="not recurrent"):
+        plots.collect_latents(sac, toy, split="test")
+
+
+def test_real_vs_imagined_frames_of_a_pixel_tad(tmp_path):
+    tad = _tiny_tad(pixel_toy())
+    real, imagined = plots.imagine_frames(tad, pixel_toy, split="test", task_id=1, context=3, horizon=4)
+    assert real.shape == imagined.shape == (7, 64, 64, 3) and real.dtype == imagined.dtype == np.uint8
+    assert _is_png(plots.plot_frame_strip(real, imagined, tmp_path / "frames.png", context=3))
+    with pytest.raises(ValueError, match="state observations"):
+        plots.imagine_frames(_tiny_tad(toy()), toy)
+
+
+def test_learning_curves_need_points(tmp_path):
+    curve = [{"timesteps": t, "train": float(t), "test": t / 2} for t in (0, 10, 20)]
+    short = curve[:2]  # an unfinished seed shortens the common prefix
+    assert _is_png(plots.plot_learning_curves({"A": [curve, short], "B": [curve]}, tmp_path / "c.png"))
+    with pytest.raises(ValueError, match="no curves"):
+        plots.plot_learning_curves({}, tmp_path / "d.png")
