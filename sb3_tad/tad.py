@@ -40,8 +40,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
 from sb3_tad.buffers import TaskSequenceReplayBuffer
@@ -49,47 +48,10 @@ from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.imagination import lambda_return
 from sb3_tad.policies import TADPolicy
 from sb3_tad.task_losses import TASK_LOSS_KINDS, task_loss
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, observation_layout, run_mlp, symexp, symlog
-from tad_envs.wrappers import OBS_KEY, RewardObservationWrapper, is_reward_informed
+from sb3_tad.world_model import REWARD_INPUTS, observation_layout, run_mlp, symexp, symlog
+from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is_reward_informed
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
-
-
-class VecRewardObservation(VecEnvWrapper):
-    """VecEnv version of :class:`tad_envs.wrappers.RewardObservationWrapper` (previous reward, 0 after reset).
-
-    A Box observation goes under ``"obs"``; the keys of a Dict observation stay at the top level (SB3 does not
-    support nested Dict spaces). ``terminal_observation`` in ``infos`` gets the reward of the final step.
-    """
-
-    def __init__(self, venv: VecEnv) -> None:
-        inner = venv.observation_space
-        reward_space = spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32)
-        if isinstance(inner, spaces.Dict):
-            members = dict(inner.spaces)
-        else:
-            members = {OBS_KEY: inner}
-        members[REWARD_KEY] = reward_space
-        super().__init__(venv, observation_space=spaces.Dict(members))
-
-    def _wrap(self, obs: Any, rewards: np.ndarray) -> dict[str, np.ndarray]:
-        out = dict(obs) if isinstance(obs, dict) else {OBS_KEY: obs}
-        out[REWARD_KEY] = np.asarray(rewards, dtype=np.float32).reshape(-1, 1)
-        return out
-
-    def reset(self) -> dict[str, np.ndarray]:
-        return self._wrap(self.venv.reset(), np.zeros(self.num_envs))
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        shown = np.where(dones, 0.0, rewards)  # done envs already show the next episode's first observation
-        for i in np.flatnonzero(dones):
-            terminal = infos[i].get("terminal_observation")
-            if terminal is not None:
-                wrapped = dict(terminal) if isinstance(terminal, dict) else {OBS_KEY: terminal}
-                wrapped[REWARD_KEY] = np.array([rewards[i]], dtype=np.float32)
-                infos[i]["terminal_observation"] = wrapped
-        return self._wrap(obs, shown), rewards, dones, infos
 
 
 def _task_distribution(env: VecEnv) -> Any:

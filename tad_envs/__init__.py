@@ -9,7 +9,7 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 from tad_envs.core import SPLITS, Task, TaskDistribution, TaskDistributionEnv
-from tad_envs.wrappers import ACTION_KEY, OBS_KEY, REWARD_KEY, RewardObservationWrapper, is_reward_informed
+from tad_envs.wrappers import ACTION_KEY, OBS_KEY, REWARD_KEY, RewardObservationWrapper, VecRewardObservation, is_reward_informed
 
 __all__ = [
     "ACTION_KEY",
@@ -21,6 +21,7 @@ __all__ = [
     "Task",
     "TaskDistribution",
     "TaskDistributionEnv",
+    "VecRewardObservation",
     "is_reward_informed",
 ]
 

@@ -13,6 +13,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 OBS_KEY = "obs"
 REWARD_KEY = "prev_reward"
@@ -23,7 +25,7 @@ class RewardObservationWrapper(gym.Wrapper):
     """Dict observation ``{"obs", "prev_reward"[, "prev_action"]}``; both are zero after reset.
 
     A Dict observation keeps its keys at the top level instead of nesting under ``"obs"``, since
-    SB3 does not support nested Dict spaces (the same layout as ``sb3_tad.VecRewardObservation``).
+    SB3 does not support nested Dict spaces (the same layout as :class:`VecRewardObservation`).
 
     :param env: the environment to wrap (a Box, or a Dict without the keys this wrapper adds)
     :param include_action: also add the previous action (zeros after reset), as RL2 does
@@ -62,6 +64,43 @@ class RewardObservationWrapper(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         clipped = np.clip(action, self.env.action_space.low, self.env.action_space.high) if self.include_action else None
         return self._wrap(obs, float(reward), clipped), reward, terminated, truncated, info
+
+
+class VecRewardObservation(VecEnvWrapper):
+    """VecEnv version of :class:`tad_envs.wrappers.RewardObservationWrapper` (previous reward, 0 after reset).
+
+    A Box observation goes under ``"obs"``; the keys of a Dict observation stay at the top level (SB3 does not
+    support nested Dict spaces). ``terminal_observation`` in ``infos`` gets the reward of the final step.
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        inner = venv.observation_space
+        reward_space = spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32)
+        if isinstance(inner, spaces.Dict):
+            members = dict(inner.spaces)
+        else:
+            members = {OBS_KEY: inner}
+        members[REWARD_KEY] = reward_space
+        super().__init__(venv, observation_space=spaces.Dict(members))
+
+    def _wrap(self, obs: Any, rewards: np.ndarray) -> dict[str, np.ndarray]:
+        out = dict(obs) if isinstance(obs, dict) else {OBS_KEY: obs}
+        out[REWARD_KEY] = np.asarray(rewards, dtype=np.float32).reshape(-1, 1)
+        return out
+
+    def reset(self) -> dict[str, np.ndarray]:
+        return self._wrap(self.venv.reset(), np.zeros(self.num_envs))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        shown = np.where(dones, 0.0, rewards)  # done envs already show the next episode's first observation
+        for i in np.flatnonzero(dones):
+            terminal = infos[i].get("terminal_observation")
+            if terminal is not None:
+                wrapped = dict(terminal) if isinstance(terminal, dict) else {OBS_KEY: terminal}
+                wrapped[REWARD_KEY] = np.array([rewards[i]], dtype=np.float32)
+                infos[i]["terminal_observation"] = wrapped
+        return self._wrap(obs, shown), rewards, dones, infos
 
 
 def is_reward_informed(env_or_space: Any) -> bool:
