@@ -43,7 +43,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize, VecTransposeImage
 
-from tad_envs.core import SPLITS, check_split
+from tad_envs.core import SPLITS, check_split, jsonable
 from tad_envs.wrappers import ACTION_KEY, RewardObservationWrapper, is_reward_informed
 
 EnvSpec = str | Callable[[], gym.Env]
@@ -91,7 +91,7 @@ class TaskResult:
         return {
             "task_id": self.task_id,
             "name": self.name,
-            "params": _jsonable(self.params),
+            "params": jsonable(self.params),
             "mean": self.mean,
             "std": self.std,
             "few_shot_means": self.few_shot_means,
@@ -156,18 +156,6 @@ class SplitResult:
             for t in data["tasks"]
         ]
         return cls(env_id=data["env_id"], split=data["split"], tasks=tasks, deterministic=bool(data["deterministic"]))
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value
 
 
 # ----------------------------------------------------------------------------- env building

@@ -422,12 +422,13 @@ def make_jobs(
     unknown = [k for k in hyperparams if k != "*" and k not in algos]
     if unknown:
         raise ValueError(f"hyperparameter overrides for algorithm(s) {unknown} that are not in the grid {list(algos)}")
-    jobs = []
-    for algo in algos:
-        overrides = {**hyperparams.get("*", {}), **hyperparams.get(algo, {})}
-        for seed in seeds:
-            jobs.append(Job(algo, int(seed), env_id, int(n_timesteps), str(out_dir), hyperparams=overrides, **job_kwargs))
-    return jobs
+    # Seed-major: every algorithm's first seed runs before any second seed, so a grid stopped part-way (a session
+    # or allocation ending) still holds comparable algorithms.
+    return [
+        Job(algo, int(seed), env_id, int(n_timesteps), str(out_dir), hyperparams={**hyperparams.get("*", {}), **hyperparams.get(algo, {})}, **job_kwargs)
+        for seed in seeds
+        for algo in algos
+    ]
 
 
 def _progress_line(jobs: Sequence[Job], done: set[str]) -> str:
@@ -725,11 +726,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--ray-address", default=None, help="existing Ray cluster (default: start one locally)")
     parser.add_argument("--gym-packages", nargs="+", default=list(DEFAULT_GYM_PACKAGES), help="modules registering env ids")
     parser.add_argument("--status-every", type=float, default=30.0, help="seconds between progress lines")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads per job (default: CPUs / workers)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--no-replay-checkpoint", action="store_true", help="do not checkpoint replay buffers")
     parser.add_argument("--no-figures", action="store_true", help="skip the speed / latent figures")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     env_kwargs = _parse_overrides(args.env_kwargs).get("*", {})
+    if args.threads is not None and args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    thread_kwargs = {} if args.threads is None else {"threads": args.threads}
     # `kill` (or a scheduler's time limit) stops the workers too, like Ctrl-C; checkpoints stay for a rerun.
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     summary = run_grid(
@@ -738,7 +743,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         status_every=args.status_every, hyperparams=_parse_overrides(args.hyperparams), figures=not args.no_figures,
         eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, final_episodes=args.final_episodes,
         few_shot_episodes=args.few_shot, env_kwargs=env_kwargs, gym_packages=tuple(args.gym_packages), device=args.device,
-        checkpoint_replay_buffer=not args.no_replay_checkpoint,
+        checkpoint_replay_buffer=not args.no_replay_checkpoint, **thread_kwargs,
     )
     print(markdown_table(summary))
     return summary

@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium import spaces
 
 import tad_envs
-from tad_envs.core import SPLITS, TaskDistribution
+from tad_envs.core import SPLITS, TaskDistribution, jsonable
 
 
 def describe_space(space: spaces.Space) -> str:
@@ -54,19 +54,6 @@ def _num(x: float) -> str:
     return "inf" if math.isinf(x) and x > 0 else "-inf" if math.isinf(x) else f"{x:g}"
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    return value
-
 
 def summarize(env_id: str, with_tasks: bool = False) -> dict[str, Any]:
     """Build ``env_id`` (state observations) and collect what the table shows.
@@ -99,7 +86,7 @@ def summarize(env_id: str, with_tasks: bool = False) -> dict[str, Any]:
             }
     finally:
         env.close()
-    return _jsonable(row)
+    return jsonable(row)
 
 
 def format_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], max_width: int = 80) -> str:

@@ -153,6 +153,22 @@ class TaskDistribution:
         return f"TaskDistribution(n_train={self.n_train}, n_test={self.n_test}, param_dim={self.param_dim})"
 
 
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy scalars/arrays as Python numbers/lists, tuples as lists and non-finite floats as
+    strings (``"inf"``): task parameters and results then dump to strict JSON."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value
+
+
 def check_split(split: str) -> None:
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")

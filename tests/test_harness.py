@@ -106,6 +106,18 @@ def test_markdown_table_layout_from_hand_made_numbers():
     assert "| TAD-CE | 15.0 ± 5.0 | 6.0 ± 2.0 | 2 | - |" in table
 
 
+def test_jobs_run_seed_major_with_their_own_overrides():
+    jobs = harness.make_jobs(["tad", "sac"], [0, 1], ENV_ID, 10, "out", hyperparams={"*": {"gamma": 0.9}, "sac": {"tau": 0.01}})
+    assert [j.name for j in jobs] == ["tad_s0", "sac_s0", "tad_s1", "sac_s1"]  # a stopped grid keeps comparable seeds
+    assert jobs[0].hyperparams == {"gamma": 0.9} and jobs[1].hyperparams == {"gamma": 0.9, "tau": 0.01}
+
+
+def test_threads_flag_is_checked(capsys):
+    with pytest.raises(SystemExit):
+        harness.main(["--env", ENV_ID, "--algos", "sac", "-n", "10", "--out", "out", "--threads", "0"])
+    assert "--threads must be >= 1" in capsys.readouterr().err
+
+
 def test_grid_inputs_are_checked():
     with pytest.raises(ValueError, match="unknown algorithm"):
         harness.make_jobs(["sacc"], [0], ENV_ID, 10, "out")
