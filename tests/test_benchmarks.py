@@ -73,3 +73,19 @@ def test_time_to_result_tiny_writes_and_resumes(tmp_path: Path) -> None:
     assert summary["n_seeds"] == 1 and summary["n_reached"] == 0 and summary["mean_minutes_to_target"] is None
     assert json.loads((tmp_path / "summary.json").read_text())["target"] == 800.0
     assert not list(tmp_path.rglob("*.tmp*"))  # atomic writes leave no temporary files behind
+
+
+def test_random_policy_rewards_finds_the_exploration_gap(tmp_path: Path) -> None:
+    from benchmarks import random_policy_rewards as rpr
+
+    rows = rpr.random_policy_rewards("TadCheetahSpeed-v0", episodes=1)
+    assert [(r["split"], r["task"]) for r in rows][:1] == [("train", "speed=0.5,b=0.2")] and len(rows) == 6
+    share = {r["task"]: r["rewarded_share"] for r in rows}
+    # random actions move the cheetah well below 1 m/s: only the slowest task pays, the 3 m/s band never does
+    assert share["speed=0.5,b=0.2"] > 0.02 and share["speed=3,b=0.2"] == 0.0
+    assert all(r["speed_p99"] is not None and r["speed_p99"] < 2.0 for r in rows)
+    out = tmp_path / "table.md"
+    rpr.main(["--env", "TadCheetahSpeed-v0", "--episodes", "1", "--out", str(out)])
+    assert "| train | speed=0.5,b=0.2 |" in out.read_text()
+    with pytest.raises(ValueError, match="episodes must be >= 1"):
+        rpr.random_policy_rewards("TadCheetahSpeed-v0", episodes=0)
