@@ -86,10 +86,11 @@ def update_configs(tiny: bool = False) -> dict[str, dict[str, Any]]:
         imagination_batch=_tad_default("imagination_batch"),
     )
     configs = {
-        # dreamer-pytorch: belief 200, state 30, hidden 200, batch 50 x chunk 50, horizon 15 from all B*T states.
+        # dreamer-pytorch: belief 200, state 30, hidden 200, embedding 1024, batch 50 x chunk 50, horizon 15 from
+        # all B*T states.
         "a_dreamer_pytorch": dict(
             env_kwargs={},
-            policy_kwargs=dict(deter_size=200, stoch_size=30, hidden_size=200),
+            policy_kwargs=dict(deter_size=200, stoch_size=30, hidden_size=200, embed_size=1024),
             batch_size=50,
             seq_len=50,
             imagination_horizon=15,
@@ -101,7 +102,8 @@ def update_configs(tiny: bool = False) -> dict[str, dict[str, Any]]:
     # Levers: dreamer-pytorch's setting with one thing changed towards the CPU preset, to attribute the saving.
     a = configs["a_dreamer_pytorch"]
     configs["lever_a_imagine_256_starts"] = {**a, "imagination_batch": 256}
-    configs["lever_a_width_128"] = {**a, "policy_kwargs": dict(deter_size=128, stoch_size=32, hidden_size=128)}
+    configs["lever_a_width_128"] = {**a, "policy_kwargs": dict(deter_size=128, stoch_size=32, hidden_size=128, embed_size=1024)}
+    configs["lever_a_embed_200"] = {**a, "policy_kwargs": dict(deter_size=200, stoch_size=30, hidden_size=200)}
     configs["lever_a_batch_16x32"] = {**a, "batch_size": 16, "seq_len": 32, "imagination_batch": 16 * 32}
     if tiny:
         for cfg in configs.values():
@@ -612,8 +614,10 @@ def targets(results: dict[str, Any]) -> dict[str, Any]:
     if "a_dreamer_pytorch" in upd and "b_cpu_default" in upd:
         ratio = upd["a_dreamer_pytorch"]["seconds"]["total"]["median"] / upd["b_cpu_default"]["seconds"]["total"]["median"]
         out["cpu_default_5x_cheaper"] = {"value": ratio, "met": ratio >= 5.0}
-    worst = max((r["ms_per_env_step"] for r in results["acting"] if r["obs"] == "state" and r["n_envs"] == 1), default=math.nan)
-    out["acting_le_0.5ms_per_step_state_n1"] = {"value": worst, "met": worst <= 0.5}
+    # The acting target is predict(..., deterministic=True); the sampled action is reported beside it.
+    det1 = max((r["ms_per_env_step"] for r in results["acting"] if r["obs"] == "state" and r["n_envs"] == 1 and r["deterministic"]), default=math.nan)
+    sampled1 = max((r["ms_per_env_step"] for r in results["acting"] if r["obs"] == "state" and r["n_envs"] == 1 and not r["deterministic"]), default=math.nan)
+    out["acting_le_0.5ms_per_step_state_n1"] = {"value": det1, "met": det1 <= 0.5, "sampled_value": sampled1}
     worst8 = max((r["ms_per_env_step"] for r in results["acting"] if r["obs"] == "state" and r["n_envs"] == 8), default=math.nan)
     out["acting_le_0.5ms_per_step_state_n8"] = {"value": worst8, "met": worst8 <= 0.5}
     state = [r for r in results["memory"]["replay"] if r["obs"] == "state"]

@@ -22,13 +22,13 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space, maybe_transpose
 from stable_baselines3.common.type_aliases import Schedule
-from stable_baselines3.common.utils import is_vectorized_observation
+from stable_baselines3.common.utils import is_vectorized_box_observation, is_vectorized_observation
 from torch import nn
 from torch.nn import functional as F
 
 from sb3_tad.imagination import ReturnNormalizer
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, WorldModel, mlp, run_mlp
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, WorldModel, elu, mlp, run_mlp, symlog
 
 RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -89,6 +89,8 @@ class TADPolicy(BasePolicy):
     :param stoch_size: Gaussian latent size
     :param hidden_size: MLP width of the world model, actor and critic (dreamer-pytorch: 200)
     :param cnn_depth: depth multiplier of Dreamer's CNN (pixel keys only)
+    :param embed_size: output size of the world model's state-vector encoder (``hidden_size`` when None;
+        dreamer-pytorch: 1024)
     :param task_head_hidden: width of the task head's 3-layer MLP (``hidden_size`` when None)
     :param task_embed_dim: embedding size of the ``"sc"`` head
     :param actor_lr: actor learning rate
@@ -116,6 +118,7 @@ class TADPolicy(BasePolicy):
         critic_lr: float = 3e-4,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        embed_size: int | None = None,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}
@@ -139,6 +142,7 @@ class TADPolicy(BasePolicy):
         self.task_loss, self.reward_input = task_loss, reward_input
         self.deter_size, self.stoch_size, self.hidden_size, self.cnn_depth = deter_size, stoch_size, hidden_size, cnn_depth
         self.task_head_hidden, self.task_embed_dim = task_head_hidden, task_embed_dim
+        self.embed_size = embed_size
         self.actor_lr, self.critic_lr = actor_lr, critic_lr
         self.action_dim = int(np.prod(action_space.shape))
         self._build(lr_schedule)
@@ -158,6 +162,7 @@ class TADPolicy(BasePolicy):
             cnn_depth=self.cnn_depth,
             reward_input=self.reward_input,  # type: ignore[arg-type]
             task_head=head,
+            embed_size=self.embed_size,
         )
         self.actor = Actor(feat_dim, self.action_dim, self.hidden_size)
         self.critic = mlp(feat_dim, 1, self.hidden_size, 2)
@@ -173,6 +178,7 @@ class TADPolicy(BasePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
+        data.pop("normalize_images", None)  # fixed to False here, not an argument: TADPolicy.load() must accept data
         data.update(
             n_tasks=self.n_tasks,
             task_param_dim=self.task_param_dim,
@@ -182,6 +188,7 @@ class TADPolicy(BasePolicy):
             stoch_size=self.stoch_size,
             hidden_size=self.hidden_size,
             cnn_depth=self.cnn_depth,
+            embed_size=self.embed_size,
             task_head_hidden=self.task_head_hidden,
             task_embed_dim=self.task_embed_dim,
             actor_lr=self.actor_lr,
@@ -211,22 +218,48 @@ class TADPolicy(BasePolicy):
                 "wrap evaluation envs with tad_envs.wrappers.RewardObservationWrapper (as TAD wraps its training env)"
             )
 
+    def _obs_plan(self) -> tuple[tuple[str, spaces.Space, bool, tuple[int, ...]], ...]:
+        """Per observation key: its space, whether it is an image, its shape (static; built once)."""
+        plan = self.__dict__.get("_obs_plan_cache")
+        space = self.observation_space
+        if plan is None or plan[0] is not space:
+            keys = tuple((k, sub, is_image_space(sub), tuple(sub.shape)) for k, sub in space.spaces.items())  # type: ignore[attr-defined]
+            plan = (space, keys)
+            self.__dict__["_obs_plan_cache"] = plan
+        return plan[1]
+
     def _obs_tensors(self, observation: dict[str, np.ndarray], device: th.device) -> tuple[dict[str, th.Tensor], bool]:
         """SB3's ``obs_to_tensor`` without its deep copy of the whole dict (acting calls this every env step).
 
-        Only the observation space's keys are converted; shapes are checked by SB3's ``is_vectorized_observation``.
+        Only the observation space's keys are converted; shapes are checked by SB3's ``is_vectorized_observation``
+        (its Box check, called directly, for Box keys).
         """
         tensors: dict[str, th.Tensor] = {}
         vectorized = False
-        for key, space in self.observation_space.spaces.items():  # type: ignore[attr-defined]
+        for key, space, image, shape in self._obs_plan():
             if key not in observation:
                 raise ValueError(f"the observation has no key {key!r} (keys: {sorted(observation)}); expected {sorted(self.observation_space.spaces)}")  # type: ignore[attr-defined]
             value = observation[key]
-            value = maybe_transpose(value, space) if is_image_space(space) else np.asarray(value)
-            vectorized = vectorized or is_vectorized_observation(value, space)
+            value = maybe_transpose(value, space) if image else np.asarray(value)
+            if type(space) is spaces.Box:
+                vectorized = is_vectorized_box_observation(value, space) or vectorized
+            else:
+                vectorized = is_vectorized_observation(value, space) or vectorized
             # ascontiguousarray: rendered frames can have negative strides, which torch refuses (SB3 deep-copies)
-            tensors[key] = th.as_tensor(np.ascontiguousarray(value.reshape((-1, *space.shape))), device=device)
+            value = np.ascontiguousarray(value.reshape((-1, *shape)))
+            if device.type == "cpu" and value.flags.writeable and value.dtype.kind in "fiub":
+                tensors[key] = th.from_numpy(value)  # shared, not copied: nothing below writes into it
+            else:
+                tensors[key] = th.as_tensor(value, device=device)
         return tensors, vectorized
+
+    @staticmethod
+    def _state_tensor(x: Any, device: th.device) -> th.Tensor:
+        """A float32 state array as a tensor; the usual case (a float32 array returned by ``step``) is shared, not
+        copied: ``step`` never writes into the state it is given."""
+        if device.type == "cpu" and type(x) is np.ndarray and x.dtype == np.float32 and x.flags.c_contiguous and x.flags.writeable:
+            return th.from_numpy(x)  # ~4x cheaper than th.as_tensor(x, dtype=..., device=...)
+        return th.as_tensor(x, dtype=th.float32, device=device)
 
     @th.inference_mode()
     def step(
@@ -242,7 +275,8 @@ class TADPolicy(BasePolicy):
             observation was batched
         """
         self._check_obs(observation)
-        device = self.world_model.rssm.gru.weight_hh.device  # BasePolicy.device walks the module tree per call
+        # BasePolicy.device walks the module tree per call; this chain of dict reads is ~8x cheaper than attributes
+        device = self._modules["world_model"]._modules["rssm"]._modules["gru"]._parameters["weight_hh"].device
         obs, vectorized = self._obs_tensors(observation, device)
         n = obs[REWARD_KEY].shape[0]
         if state is None:
@@ -252,25 +286,86 @@ class TADPolicy(BasePolicy):
                 f"state must be the tuple (h, s, prev_action, prev_reward) returned by predict() for {n} env(s); "
                 f"got {len(state)} arrays, the first of shape {getattr(state[0], 'shape', None)}"
             )
-        deter, stoch, prev_action, prev_reward = (th.as_tensor(x, dtype=th.float32, device=device) for x in state)
+        to_tensor = self._state_tensor
+        deter, stoch = to_tensor(state[0], device), to_tensor(state[1], device)
+        prev_action, prev_reward = to_tensor(state[2], device), to_tensor(state[3], device)
         if episode_start is not None:
             starts = np.asarray(episode_start, dtype=np.float32).reshape(n, 1)
             if starts.any():  # most steps start nothing: skip the four multiplications
                 keep = 1.0 - th.as_tensor(starts, device=device)
                 deter, stoch, prev_action, prev_reward = deter * keep, stoch * keep, prev_action * keep, prev_reward * keep
 
-        wm = self.world_model
-        rssm = wm.rssm
         reward_now = obs[REWARD_KEY].float().reshape(n, 1)
-        deter = rssm.gru_step(deter, stoch, rssm.img_inputs(prev_action, prev_reward))
-        embed = wm.encoder(obs, (n,))
-        mean, std = rssm.posterior(deter, rssm.post_inputs(embed, reward_now))
-        stoch = mean if deterministic else mean + std * th.randn_like(std)
-        action = self.actor.act(wm.features(deter, stoch), deterministic=deterministic)
-        action_np = action.cpu().numpy().astype(np.float32)
+        deter, stoch, action = self._filter_and_act(obs, deter, stoch, prev_action, prev_reward, reward_now, deterministic)
+        action_np = action.numpy(force=True)
         # the reward tensor may share memory with the caller's observation (no deep copy): copy it into the state
-        new_state = (deter.cpu().numpy(), stoch.cpu().numpy(), action_np, reward_now.cpu().numpy().copy())
+        new_state = (deter.numpy(force=True), stoch.numpy(force=True), action_np, reward_now.numpy(force=True).copy())
         return action_np, new_state, vectorized
+
+    def _filter_and_act(
+        self,
+        obs: dict[str, th.Tensor],
+        deter: th.Tensor,
+        stoch: th.Tensor,
+        prev_action: th.Tensor,
+        prev_reward: th.Tensor,
+        reward_now: th.Tensor,
+        deterministic: bool,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """``h_t``, ``s_t`` and the action: the ops of ``RSSM.img_inputs``/``gru_step``/``post_inputs``/``posterior``,
+        ``MultiEncoder.forward`` and ``Actor.act``, in the same order, written flat.
+
+        At one env a call is ~40 tiny ops, so Python overhead (method calls, ``nn.Module.__getattr__`` for every
+        weight) costs more than the arithmetic; here the layers are read from ``_modules``/``_parameters`` on every
+        call (so optimiser steps, ``load_state_dict`` and replaced layers are always seen). The posterior's std is
+        not computed for deterministic actions, which do not use it. ``tests/test_speed_equivalence.py`` checks this is
+        bit-identical to the module methods.
+        """
+        wm = self._modules["world_model"]
+        rssm, encoder = wm._modules["rssm"], wm._modules["encoder"]
+        layers = rssm._modules
+        # RSSM.img_inputs + RSSM.gru_step
+        x = F.linear(prev_action, layers["img_in_action"]._parameters["weight"])
+        if layers.get("img_in_reward") is not None:  # reward_input="gru" (otherwise None: not a submodule)
+            x = x + F.linear(symlog(prev_reward), layers["img_in_reward"]._parameters["weight"])
+        p = layers["img_in_stoch"]._parameters
+        x = elu(F.linear(stoch, p["weight"], p["bias"]) + x)
+        p = layers["gru"]._parameters
+        deter = th.gru_cell(x, deter, p["weight_ih"], p["weight_hh"], p["bias_ih"], p["bias_hh"])
+        # MultiEncoder.forward (the CNNs, which dominate a pixel step anyway, through the module)
+        if encoder.layout.image_keys:
+            embed = encoder(obs, (deter.shape[0],))
+        else:
+            keys = encoder.layout.vector_keys
+            n = deter.shape[0]
+            parts = [obs[k].float().reshape(n, -1) for k in keys]
+            embed = run_mlp(encoder._modules["mlp"], symlog(th.cat(parts, -1) if len(parts) > 1 else parts[0]))
+        # RSSM.post_inputs + RSSM.posterior
+        y = F.linear(embed, layers["post_in_embed"]._parameters["weight"])
+        if layers.get("post_in_reward") is not None:  # reward_input="posterior"
+            y = y + F.linear(symlog(reward_now), layers["post_in_reward"]._parameters["weight"])
+        p = layers["post_in_deter"]._parameters
+        y = elu(F.linear(deter, p["weight"], p["bias"]) + y)
+        p = layers["post_out"]._parameters
+        mean, raw_std = F.linear(y, p["weight"], p["bias"]).chunk(2, -1)
+        net = self._modules["actor"]._modules["net"]
+        if deterministic:  # the posterior mean and the actor's mode (Actor.act)
+            stoch = mean
+            out = run_mlp(net, th.cat([deter, stoch], -1))
+            return deter, stoch, th.tanh(out[..., : out.shape[-1] // 2])
+        std = F.softplus(raw_std) + rssm.min_std
+        stoch = mean + std * th.randn_like(std)
+        return deter, stoch, self._modules["actor"].act(th.cat([deter, stoch], -1))
+
+    def _unscale(self, scaled: np.ndarray) -> np.ndarray:
+        """SB3's ``unscale_action`` (``low + 0.5 (a + 1) (high - low)``, bit for bit) with cached bounds."""
+        bounds = self.__dict__.get("_action_bounds")
+        space = self.action_space
+        if bounds is None or bounds[0] is not space:
+            # 0.5 * (a + 1) * r == (a + 1) * (0.5 * r) exactly: scaling by 0.5 is exact in floating point
+            bounds = (space, space.low, 0.5 * (space.high - space.low))  # type: ignore[attr-defined]
+            self.__dict__["_action_bounds"] = bounds
+        return bounds[1] + (scaled + 1.0) * bounds[2]
 
     def predict(  # type: ignore[override]
         self,
@@ -283,7 +378,7 @@ class TADPolicy(BasePolicy):
         if self.training:  # train(False) walks every submodule: only do it when the mode actually changes
             self.set_training_mode(False)
         scaled, state, vectorized = self.step(observation, state, episode_start, deterministic)
-        actions = self.unscale_action(scaled).reshape((-1, *self.action_space.shape))  # type: ignore[misc]
+        actions = self._unscale(scaled).reshape((-1, *self.action_space.shape))  # type: ignore[misc]
         if not vectorized:
             actions = actions.squeeze(axis=0)
         return actions, state

@@ -475,7 +475,10 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             # output would let negative-reward tasks "gain" by steering towards predicted termination.
             cont = wm.continue_prob(traj) if self._seen_terminal else th.ones_like(rewards)
             discounts = self.gamma * cont
-            values = symexp(run_mlp(policy.critic_target, traj).squeeze(-1))
+            # The lambda-returns never read values[0] (the start state's): the target critic runs on traj[1:] only,
+            # and a zero row keeps the (H + 1, n) layout of lambda_return's arguments.
+            values = symexp(run_mlp(policy.critic_target, traj[1:]).squeeze(-1))
+            values = th.cat([th.zeros_like(values[:1]), values])
         finally:
             wm.requires_grad_(True)
         returns = lambda_return(rewards, values, discounts, self.lambda_)  # (H, n)

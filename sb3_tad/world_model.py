@@ -39,14 +39,15 @@ RewardInput = Literal["gru", "posterior", "none"]
 REWARD_INPUTS = ("gru", "posterior", "none")
 
 
+# copysign(v, x) is sign(x) * v for v >= 0 (up to the sign of a zero), in one kernel instead of two.
 def symlog(x: th.Tensor) -> th.Tensor:
     """DreamerV3's ``sign(x) log(1 + |x|)``: compresses large magnitudes, identity-like near 0."""
-    return th.sign(x) * th.log1p(th.abs(x))
+    return th.copysign(th.log1p(th.abs(x)), x)
 
 
 def symexp(x: th.Tensor) -> th.Tensor:
     """Inverse of :func:`symlog`."""
-    return th.sign(x) * th.expm1(th.abs(x))
+    return th.copysign(th.expm1(th.abs(x)), x)
 
 
 def mlp(in_dim: int, out_dim: int, hidden: int, n_layers: int, act: type[nn.Module] = nn.ELU) -> nn.Sequential:
@@ -61,18 +62,21 @@ def mlp(in_dim: int, out_dim: int, hidden: int, n_layers: int, act: type[nn.Modu
 
 
 class _ExpELU(th.autograd.Function):
-    """ELU (alpha 1) as ``exp(min(x, 0)) - 1 + max(x, 0)``, with gradient ``grad * exp(min(x, 0))``.
+    """ELU (alpha 1) as ``max(exp(min(x, 0)) - 1, x)``, with gradient ``grad * exp(min(x, 0))``.
 
     On CPU ``exp`` is several times cheaper than the ``expm1`` inside ``F.elu`` and its backward, and the saved
-    ``exp(min(x, 0))`` *is* the derivative (1 where ``x > 0``), so backward is one multiplication. Values differ
-    from ``F.elu`` by at most an ulp of 1 (``exp(x) - 1`` vs ``expm1(x)``).
+    ``exp(min(x, 0))`` *is* the derivative (1 where ``x > 0``), so backward is one multiplication. Where
+    ``x > 0``, ``e - 1`` is exactly 0 so the max is exactly ``x``; where ``x <= 0``, ``expm1(x) >= x``, so the max
+    only replaces a rounded ``exp(x) - 1`` that fell below ``x`` by ``x``, which is closer to ``expm1(x)``. Values
+    differ from ``F.elu`` by at most an ulp of 1 (6e-8). Four kernels (clamp, exp, sub, max) and two buffers.
     """
 
     @staticmethod
     def forward(ctx: Any, x: th.Tensor) -> th.Tensor:  # type: ignore[override]
-        e = th.exp(th.clamp(x, max=0.0))
+        e = th.clamp(x, max=0.0).exp_()
         ctx.save_for_backward(e)
-        return (e - 1.0).add_(th.clamp(x, min=0.0))  # (e - 1) first: exactly 0 where x > 0, so exactly x there
+        out = e - 1.0
+        return th.maximum(out, x, out=out)
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:  # type: ignore[override]
@@ -95,12 +99,16 @@ def run_mlp(net: nn.Sequential, x: th.Tensor) -> th.Tensor:
     """``net(x)`` for an :func:`mlp`, calling ``F.linear``/``F.elu`` directly.
 
     Same arithmetic as ``net(x)``; it skips ``nn.Module.__call__`` per layer, which costs as much as a small
-    layer itself in the sequential imagination/filtering loops and in per-step acting.
+    layer itself in the sequential imagination/filtering loops and in per-step acting. Plain ``nn.Linear`` layers
+    are read from ``_parameters`` (``layer.weight`` goes through ``nn.Module.__getattr__``, a Python call);
+    anything else, parametrized layers included (their type is a subclass), goes through ``layer(x)``.
     """
-    for layer in net:
-        if type(layer) is nn.Linear:
-            x = F.linear(x, layer.weight, layer.bias)
-        elif type(layer) is nn.ELU and layer.alpha == 1.0 and not layer.inplace:
+    for layer in net._modules.values():
+        kind = type(layer)
+        if kind is nn.Linear:
+            params = layer._parameters
+            x = F.linear(x, params["weight"], params["bias"])
+        elif kind is nn.ELU and layer.alpha == 1.0 and not layer.inplace:
             x = elu(x)
         else:
             x = layer(x)
@@ -205,17 +213,26 @@ class ConvDecoder(nn.Module):
 
 
 class MultiEncoder(nn.Module):
-    """Encodes every image key with its own CNN and all vector keys together with an MLP (symlog inputs)."""
+    """Encodes every image key with its own CNN and all vector keys together with an MLP (symlog inputs).
 
-    def __init__(self, observation_space: spaces.Dict, hidden: int, cnn_depth: int) -> None:
+    :param observation_space: the Dict observation space
+    :param hidden: width of the vector MLP's hidden layer
+    :param cnn_depth: Dreamer CNN depth multiplier
+    :param embed_size: output size of the vector MLP (``hidden`` when None; dreamer-pytorch embeds in 1024)
+    """
+
+    def __init__(self, observation_space: spaces.Dict, hidden: int, cnn_depth: int, embed_size: int | None = None) -> None:
         super().__init__()
+        embed = hidden if embed_size is None else embed_size
+        if isinstance(embed, bool) or not isinstance(embed, (int, np.integer)) or embed < 1:
+            raise ValueError(f"embed_size must be a positive int or None, got {embed_size!r}")
         self.layout = observation_layout(observation_space)
         self.spaces = observation_space.spaces
         self.cnns = nn.ModuleDict(
             {k: ConvEncoder(_channels_first(self.spaces[k])[0], cnn_depth) for k in self.layout.image_keys}
         )
-        self.mlp = mlp(self.layout.vector_dim, hidden, hidden, 1) if self.layout.vector_keys else None
-        self.out_dim = sum(c.out_dim for c in self.cnns.values()) + (hidden if self.mlp is not None else 0)
+        self.mlp = mlp(self.layout.vector_dim, int(embed), hidden, 1) if self.layout.vector_keys else None
+        self.out_dim = sum(c.out_dim for c in self.cnns.values()) + (int(embed) if self.mlp is not None else 0)
 
     def images(self, obs: dict[str, th.Tensor], key: str, lead: tuple[int, ...]) -> th.Tensor:
         """Image ``key`` as float CHW in ``[-0.5, 0.5]`` with leading dims flattened."""
@@ -434,6 +451,7 @@ class WorldModel(nn.Module):
     :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"``
     :param task_head: the task model ``p(M | h_t, s_t)`` or ``None``
     :param min_std: latent std floor
+    :param embed_size: output size of the state-vector encoder (``hidden_size`` when None)
     """
 
     def __init__(
@@ -447,11 +465,12 @@ class WorldModel(nn.Module):
         reward_input: RewardInput = "gru",
         task_head: nn.Module | None = None,
         min_std: float = 0.1,
+        embed_size: int | None = None,
     ) -> None:
         super().__init__()
         if REWARD_KEY not in observation_space.spaces:
             raise ValueError(f"the observation space has no {REWARD_KEY!r} key: wrap the env with RewardObservationWrapper")
-        self.encoder = MultiEncoder(observation_space, hidden_size, cnn_depth)
+        self.encoder = MultiEncoder(observation_space, hidden_size, cnn_depth, embed_size)
         self.rssm = RSSM(action_dim, self.encoder.out_dim, deter_size, stoch_size, hidden_size, reward_input, min_std)
         feat = self.rssm.feat_dim
         self.decoder = MultiDecoder(self.encoder, feat, hidden_size, cnn_depth)
