@@ -89,3 +89,16 @@ def test_random_policy_rewards_finds_the_exploration_gap(tmp_path: Path) -> None
     assert "| train | speed=0.5,b=0.2 |" in out.read_text()
     with pytest.raises(ValueError, match="episodes must be >= 1"):
         rpr.random_policy_rewards("TadCheetahSpeed-v0", episodes=0)
+
+
+def test_pinned_task_writes_one_line_per_evaluation(tmp_path: Path) -> None:
+    from benchmarks import pinned_task
+
+    out = tmp_path / "curve.jsonl"
+    argv = ["--task", '{"a": 0.5, "b": 0.2}', "-n", "100", "--eval-every", "50", "--learning-starts", "100", "--out", str(out)]
+    lines = pinned_task.main(["--algo", "dreamer", *argv])
+    assert [line["env_steps"] for line in lines] == [50, 100]
+    assert lines[-1]["task"] == {"a": 0.5, "b": 0.2} and lines[-1]["mean_speed"] is not None
+    assert [json.loads(line)["env_steps"] for line in out.read_text().splitlines()] == [50, 100]
+    with pytest.raises(SystemExit):
+        pinned_task.main(["--task", "[0.5]", "-n", "10"])
