@@ -92,7 +92,12 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
     :param kl_scale: KL weight
     :param actor_lr: actor learning rate
     :param critic_lr: critic learning rate
-    :param actor_entropy: entropy bonus weight (returns are normalised, so this is scale-free)
+    :param actor_entropy: entropy bonus weight (returns are normalised, so this is scale-free), or ``"auto"`` /
+        ``"auto_<init>"`` (SB3 SAC's ``ent_coef`` convention): a coefficient learned so that the actor's entropy stays
+        near ``target_entropy``, starting at 1 (or ``<init>``). A fixed small weight lets the tanh actor saturate:
+        once its pre-tanh means are a few units large, tanh' ~ 0 starves the return gradient and a constant action
+        sticks; the learned coefficient rises as the entropy falls and pulls the means back.
+    :param target_entropy: entropy target of ``actor_entropy="auto"``; ``"auto"`` is ``-action_dim`` (SAC's default)
     :param grad_clip: gradient-norm clip of all three optimisers
     :param exploration_noise: std of Gaussian noise added to sampled actions while collecting (0: sampling only)
     :param n_tasks: number of training tasks; inferred from ``env.unwrapped.task_distribution`` when None
@@ -142,7 +147,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         kl_scale: float = 1.0,
         actor_lr: float = 2e-4,
         critic_lr: float = 3e-4,
-        actor_entropy: float = 3e-4,
+        actor_entropy: float | str = 3e-4,
+        target_entropy: float | str = "auto",
         grad_clip: float = 100.0,
         exploration_noise: float = 0.0,
         n_tasks: int | None = None,
@@ -209,6 +215,10 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.actor_lr = actor_lr
         self.critic_lr = critic_lr
         self.actor_entropy = actor_entropy
+        self.target_entropy = target_entropy
+        self._entropy_init = self._parse_actor_entropy(actor_entropy)
+        self.log_entropy_coef: th.Tensor | None = None  # set up in _setup_model when the coefficient is learned
+        self.entropy_coef_optimizer: th.optim.Optimizer | None = None
         self.grad_clip = grad_clip
         self.exploration_noise = exploration_noise
         self.n_tasks = n_tasks
@@ -262,6 +272,24 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         if self.task_loss == "param" and self.task_param_dim < 1:
             raise ValueError("task_loss='param' needs a task parameter vector (task_param_dim >= 1, info['task_vector'])")
 
+    @staticmethod
+    def _parse_actor_entropy(value: float | str) -> float | None:
+        """The initial coefficient when ``value`` is ``"auto"``/``"auto_<init>"``, None for a fixed weight."""
+        if isinstance(value, str):
+            if value == "auto":
+                return 1.0
+            if value.startswith("auto_"):
+                try:
+                    init = float(value[len("auto_"):])
+                except ValueError:
+                    init = -1.0
+                if init > 0:
+                    return init
+            raise ValueError(f"actor_entropy must be a float >= 0, 'auto' or 'auto_<init>' with init > 0, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+            raise ValueError(f"actor_entropy must be a float >= 0, 'auto' or 'auto_<init>' with init > 0, got {value!r}")
+        return None
+
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
@@ -292,13 +320,25 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)
+        if self._entropy_init is not None:
+            action_dim = int(np.prod(self.action_space.shape))
+            if self.target_entropy == "auto":
+                self.target_entropy = -float(action_dim)
+            elif isinstance(self.target_entropy, str):
+                raise ValueError(f"target_entropy must be a float or 'auto', got {self.target_entropy!r}")
+            self.target_entropy = float(self.target_entropy)
+            self.log_entropy_coef = th.log(th.ones(1, device=self.device) * self._entropy_init).requires_grad_(True)
+            self.entropy_coef_optimizer = th.optim.Adam([self.log_entropy_coef], lr=self.actor_lr)
         self._convert_train_freq()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_last_carry"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.wm_optimizer", "policy.actor_optimizer", "policy.critic_optimizer"], []
+        state_dicts = ["policy", "policy.wm_optimizer", "policy.actor_optimizer", "policy.critic_optimizer"]
+        if self.log_entropy_coef is None:
+            return state_dicts, []
+        return [*state_dicts, "entropy_coef_optimizer"], ["log_entropy_coef"]
 
     # ------------------------------------------------------------------ collection
     def _setup_learn(
@@ -488,7 +528,17 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         policy.return_normalizer.update(returns)
         scale = policy.return_normalizer.scale
         entropy = -th.stack(log_probs)  # (H, n) sample estimate of the tanh-Gaussian entropy
-        actor_loss = -(weights * (returns / scale + self.actor_entropy * entropy)).mean()
+        if self.log_entropy_coef is not None:
+            assert self.entropy_coef_optimizer is not None and isinstance(self.target_entropy, float)
+            entropy_coef = th.exp(self.log_entropy_coef.detach())
+            # SAC's temperature loss: raise the coefficient while the entropy is below its target, lower it above.
+            coef_loss = -(self.log_entropy_coef * (self.target_entropy - entropy.detach()).mean()).sum()
+            self.entropy_coef_optimizer.zero_grad(set_to_none=True)
+            coef_loss.backward()
+            self.entropy_coef_optimizer.step()
+        else:
+            entropy_coef = self.actor_entropy
+        actor_loss = -(weights * (returns / scale + entropy_coef * entropy)).mean()
 
         value_pred = run_mlp(policy.critic, traj[:-1].detach()).squeeze(-1)
         critic_loss = 0.5 * (weights * (value_pred - symlog(returns.detach())) ** 2).mean()
@@ -510,6 +560,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         logs["imagined_reward"].append(float(rewards.detach()[1:].mean()))
         logs["return_scale"].append(float(scale))
         logs["actor_entropy"].append(float(entropy.detach().mean()))
+        logs["entropy_coef"].append(float(entropy_coef))
 
     def learn(
         self: SelfTAD,

@@ -329,3 +329,32 @@ def test_predict_state_does_not_alias_the_observation():
     _, state = model.predict(obs, deterministic=True)
     obs["prev_reward"][:] = 7.0  # an env that reuses its observation buffer
     assert state[3][0, 0] == np.float32(0.25)
+
+
+def test_auto_entropy_coefficient_follows_the_target_and_round_trips(tmp_path):
+    # A target far above any reachable entropy: the learned coefficient must grow; far below: it must shrink.
+    up = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=50.0, **TINY)
+    down = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=-50.0, **TINY)
+    for model in (up, down):
+        assert model.log_entropy_coef is not None and np.isclose(model.log_entropy_coef.detach().exp().item(), 0.1)
+        model.learn(150)
+    assert up.log_entropy_coef.detach().exp().item() > 0.1 > down.log_entropy_coef.detach().exp().item()
+    assert TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", **TINY).target_entropy == -1.0  # -action_dim
+
+    up.save(tmp_path / "auto")
+    loaded = TAD.load(tmp_path / "auto", env=ToySpeedEnv())
+    th.testing.assert_close(loaded.log_entropy_coef, up.log_entropy_coef)
+    assert loaded.entropy_coef_optimizer.state_dict()["state"][0]["step"] == up.entropy_coef_optimizer.state_dict()["state"][0]["step"]
+    loaded.learn(40, reset_num_timesteps=False)
+    assert loaded.log_entropy_coef.requires_grad and loaded.target_entropy == 50.0
+
+
+def test_fixed_entropy_weight_has_no_learned_coefficient():
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy=1e-3, **TINY)
+    assert model.log_entropy_coef is None and model._get_torch_save_params()[1] == []
+
+
+@pytest.mark.parametrize("bad", ["autox", "auto_0", "auto_-1", -0.1, "high"])
+def test_bad_actor_entropy(bad):
+    with pytest.raises(ValueError, match="actor_entropy must be"):
+        TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy=bad, **TINY)
