@@ -102,3 +102,17 @@ def test_pinned_task_writes_one_line_per_evaluation(tmp_path: Path) -> None:
     assert [json.loads(line)["env_steps"] for line in out.read_text().splitlines()] == [50, 100]
     with pytest.raises(SystemExit):
         pinned_task.main(["--task", "[0.5]", "-n", "10"])
+
+
+def test_actor_saturation_reads_the_actor_means(tmp_path: Path) -> None:
+    from benchmarks import actor_saturation
+
+    from sb3_tad import TAD
+
+    model = TAD("MultiInputPolicy", "TadPendulumAngle-v0", seed=0, learning_starts=10, policy_kwargs=dict(deter_size=8, stoch_size=4, hidden_size=8))
+    out = actor_saturation.actor_saturation(model, "TadPendulumAngle-v0", task_id=1)
+    assert out["steps"] == 500 and len(out["median_abs_mean_per_dim"]) == 1 and 0.0 <= out["share_above_threshold"] <= 1.0
+    layer = model.policy.actor.net[-1]  # zero output weights: every mean is exactly 0, nothing is saturated
+    for p in layer.parameters():
+        p.data.zero_()
+    assert actor_saturation.actor_saturation(model, "TadPendulumAngle-v0")["median_abs_mean"] == 0.0
