@@ -336,10 +336,7 @@ class TADPolicy(BasePolicy):
         if encoder.layout.image_keys:
             embed = encoder(obs, (deter.shape[0],))
         else:
-            keys = encoder.layout.vector_keys
-            n = deter.shape[0]
-            parts = [obs[k].float().reshape(n, -1) for k in keys]
-            embed = run_mlp(encoder._modules["mlp"], symlog(th.cat(parts, -1) if len(parts) > 1 else parts[0]))
+            embed = run_mlp(encoder._modules["mlp"], encoder.vectors(obs, (deter.shape[0],)))
         # RSSM.post_inputs + RSSM.posterior
         y = F.linear(embed, layers["post_in_embed"]._parameters["weight"])
         if layers.get("post_in_reward") is not None:  # reward_input="posterior"
