@@ -98,6 +98,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         once its pre-tanh means are a few units large, tanh' ~ 0 starves the return gradient and a constant action
         sticks; the learned coefficient rises as the entropy falls and pulls the means back.
     :param target_entropy: entropy target of ``actor_entropy="auto"``; ``"auto"`` is ``-action_dim`` (SAC's default)
+    :param entropy_lr: learning rate of the learned coefficient (``actor_lr`` when None). SAC moves its coefficient
+        once per env step; at one update per ``train_freq`` steps the same rate needs a ``train_freq`` times larger lr.
     :param grad_clip: gradient-norm clip of all three optimisers
     :param exploration_noise: std of Gaussian noise added to sampled actions while collecting (0: sampling only)
     :param n_tasks: number of training tasks; inferred from ``env.unwrapped.task_distribution`` when None
@@ -149,6 +151,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         critic_lr: float = 3e-4,
         actor_entropy: float | str = 3e-4,
         target_entropy: float | str = "auto",
+        entropy_lr: float | None = None,
         grad_clip: float = 100.0,
         exploration_noise: float = 0.0,
         n_tasks: int | None = None,
@@ -216,6 +219,9 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.critic_lr = critic_lr
         self.actor_entropy = actor_entropy
         self.target_entropy = target_entropy
+        if entropy_lr is not None and (isinstance(entropy_lr, bool) or not isinstance(entropy_lr, (int, float)) or entropy_lr <= 0):
+            raise ValueError(f"entropy_lr must be a float > 0 or None, got {entropy_lr!r}")
+        self.entropy_lr = entropy_lr
         self._entropy_init = self._parse_actor_entropy(actor_entropy)
         self.log_entropy_coef: th.Tensor | None = None  # set up in _setup_model when the coefficient is learned
         self.entropy_coef_optimizer: th.optim.Optimizer | None = None
@@ -328,7 +334,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
                 raise ValueError(f"target_entropy must be a float or 'auto', got {self.target_entropy!r}")
             self.target_entropy = float(self.target_entropy)
             self.log_entropy_coef = th.log(th.ones(1, device=self.device) * self._entropy_init).requires_grad_(True)
-            self.entropy_coef_optimizer = th.optim.Adam([self.log_entropy_coef], lr=self.actor_lr)
+            self.entropy_coef_optimizer = th.optim.Adam([self.log_entropy_coef], lr=self.entropy_lr or self.actor_lr)
         self._convert_train_freq()
 
     def _excluded_save_params(self) -> list[str]:

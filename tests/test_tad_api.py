@@ -358,3 +358,16 @@ def test_fixed_entropy_weight_has_no_learned_coefficient():
 def test_bad_actor_entropy(bad):
     with pytest.raises(ValueError, match="actor_entropy must be"):
         TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy=bad, **TINY)
+
+
+def test_entropy_lr_sets_the_coefficient_rate():
+    # A 10x larger coefficient lr moves the (far-from-target) coefficient about 10x further in the same updates.
+    moved = {}
+    for lr in (1e-4, 1e-3):
+        model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=50.0, entropy_lr=lr, **TINY)
+        assert model.entropy_coef_optimizer.param_groups[0]["lr"] == lr
+        model.learn(150)
+        moved[lr] = model.log_entropy_coef.item() - np.log(0.1)
+    assert moved[1e-3] > 5 * moved[1e-4] > 0
+    with pytest.raises(ValueError, match="entropy_lr must be"):
+        TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", entropy_lr=0.0, **TINY)
