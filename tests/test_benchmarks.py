@@ -116,3 +116,31 @@ def test_actor_saturation_reads_the_actor_means(tmp_path: Path) -> None:
     for p in layer.parameters():
         p.data.zero_()
     assert actor_saturation.actor_saturation(model, "TadPendulumAngle-v0")["median_abs_mean"] == 0.0
+
+
+def test_reward_shortcut_measures_the_fed_reward(tmp_path: Path) -> None:
+    from benchmarks import reward_shortcut
+    from toy_envs import ToySpeedEnv
+
+    from sb3_tad import TAD, Dreamer
+
+    tiny = dict(learning_starts=60, batch_size=4, seq_len=8, train_freq=10, imagination_batch=16, policy_kwargs=dict(deter_size=8, stoch_size=4, hidden_size=8))
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **tiny)
+    model.learn(120)
+    model.save_replay_buffer(tmp_path / "replay.pkl")
+    model.save(tmp_path / "model")
+    out = reward_shortcut.main([str(tmp_path / "model.zip"), "--replay", str(tmp_path / "replay.pkl"), "--sequences", "8"])
+    assert out["reward_input"] == "gru" and out["sequences"] == 8
+    assert set(out["filtering"]) == {"target_variance", "mse_true_input", "mse_zeroed_input", "mse_shuffled_input"}
+    assert all(v >= 0 for v in out["filtering"].values())
+    step = out["imagined_step"]["rewarded"]
+    assert step["rows"] > 0 and step["fed_zero"] != step["fed_max"]  # the trained GRU reads its reward input
+    # Without the reward's input weights the fed reward cannot matter: all three predictions coincide.
+    model.policy.world_model.rssm.img_in_reward.weight.data.zero_()
+    step = reward_shortcut.reward_shortcut(model, n_sequences=8)["imagined_step"]["rewarded"]
+    assert step["fed_zero"] == step["fed_true"] == step["fed_max"]
+    # A reward-blind model is measured on filtering only.
+    dreamer = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **tiny)
+    dreamer.learn(80)
+    out = reward_shortcut.reward_shortcut(dreamer, n_sequences=8)
+    assert "imagined_step" not in out and out["filtering"]["mse_true_input"] == out["filtering"]["mse_zeroed_input"]
