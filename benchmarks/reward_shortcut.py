@@ -8,7 +8,8 @@ whatever the actor does, and the return gradient that should teach it to reach t
 Two measurements on replayed sequences of a saved model (its replay buffer is needed):
 
 * **filtering**: the reward head's error (symlog MSE) along the replayed sequences with the true reward input, with
-  it zeroed and with it shuffled across sequences, against the variance of the target (the error of a constant);
+  it zeroed and with it shuffled across sequences, and on the prior's latent instead of the posterior's (what an
+  imagined step sees), against the variance of the target (the error of a constant);
 * **one imagined step** (``"gru"`` only): from the same posterior latents and the actor's mode action, the predicted
   next reward when the fed-in previous reward is 0, the true one, or the largest reward in the batch; split into
   rewarded and unrewarded start rows. A head that reads the state gives nearly the same value in all three.
@@ -44,13 +45,18 @@ def reward_shortcut(model: TAD, n_sequences: int = 256, max_rows: int = 512, see
     target = symlog(data.rewards.float())
     valid = 1.0 - data.is_first.float()  # the padding reward at episode starts is not a target
 
-    def filtered(rewards_in: th.Tensor) -> tuple[float, th.Tensor]:
+    def mse(feat: th.Tensor) -> float:
+        err = (run_mlp(wm.reward_head, feat).squeeze(-1) - target) ** 2
+        return float((err * valid).sum() / valid.sum())
+
+    def filtered(rewards_in: th.Tensor) -> tuple[float, th.Tensor, float]:
         states = rssm.observe(embed, data.actions, rewards_in, data.is_first, sample=False)
         feat = wm.features(states.deter, states.stoch)
-        err = (run_mlp(wm.reward_head, feat).squeeze(-1) - target) ** 2
-        return float((err * valid).sum() / valid.sum()), feat
+        # the head on the prior's latent at the same h_t: what one imagined step sees (no o_t, and for
+        # "posterior" no r_t either)
+        return mse(feat), feat, mse(wm.features(states.deter, states.prior_mean))
 
-    mse_true, feat = filtered(data.rewards)
+    mse_true, feat, mse_prior = filtered(data.rewards)
     out: dict[str, Any] = {
         "reward_input": model.reward_input,
         "sequences": B,
@@ -59,6 +65,7 @@ def reward_shortcut(model: TAD, n_sequences: int = 256, max_rows: int = 512, see
         "filtering": {
             "target_variance": float(target[valid.bool()].var()),
             "mse_true_input": mse_true,
+            "mse_prior_latent": mse_prior,
             "mse_zeroed_input": filtered(th.zeros_like(data.rewards))[0],
             "mse_shuffled_input": filtered(data.rewards[th.randperm(B)])[0],
         },

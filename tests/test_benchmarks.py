@@ -131,7 +131,7 @@ def test_reward_shortcut_measures_the_fed_reward(tmp_path: Path) -> None:
     model.save(tmp_path / "model")
     out = reward_shortcut.main([str(tmp_path / "model.zip"), "--replay", str(tmp_path / "replay.pkl"), "--sequences", "8"])
     assert out["reward_input"] == "gru" and out["sequences"] == 8
-    assert set(out["filtering"]) == {"target_variance", "mse_true_input", "mse_zeroed_input", "mse_shuffled_input"}
+    assert set(out["filtering"]) == {"target_variance", "mse_true_input", "mse_prior_latent", "mse_zeroed_input", "mse_shuffled_input"}
     assert all(v >= 0 for v in out["filtering"].values())
     step = out["imagined_step"]["rewarded"]
     assert step["rows"] > 0 and step["fed_zero"] != step["fed_max"]  # the trained GRU reads its reward input
