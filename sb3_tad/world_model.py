@@ -10,7 +10,10 @@ Reward input (``reward_input``):
   the reward model is ``p(r_t | s_t)``, so ``r_{t-1}`` is the reward *attached to the previous latent*
   ``s_{t-1}``: in rows that is ``rewards[:, t - 1]``, one row back. The reward head at step ``t``
   predicts ``rewards[:, t]``, so it never sees its own target; the policy's recurrent state carries the
-  reward of the previous call for the same reason.
+  reward of the previous call for the same reason. Rewards change slowly along an episode, so the head can fit
+  ``r_t ~ r_{t-1}`` instead of reading the state, and imagination (which feeds back its own predictions) then
+  keeps a zero reward at zero whatever the actor does. ``benchmarks/reward_shortcut.py`` measures it; on
+  Cheetah_speed at 20k-30k env steps the head with the reward input zeroed does no better than a constant.
 * ``"posterior"`` -- the authors' public code: ``q(s_t | h_t, o_t, r_t)`` with ``r_t = rewards[:, t]``;
   the prior must then predict the reward-relevant part of ``s_t`` without it.
 * ``"none"`` -- plain Dreamer: the reward is only a prediction target.
