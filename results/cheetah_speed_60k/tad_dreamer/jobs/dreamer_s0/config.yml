@@ -1,0 +1,36 @@
+!!python/object/apply:collections.OrderedDict
+- - - actor_entropy
+    - auto_0.1
+  - - actor_lr
+    - 0.0002
+  - - batch_size
+    - 16
+  - - buffer_size
+    - 300000
+  - - critic_lr
+    - 0.0003
+  - - entropy_lr
+    - 0.0015
+  - - env_wrapper
+    - - tad_envs.wrappers.RewardObservationWrapper:
+          include_action: false
+  - - gradient_steps
+    - 1
+  - - imagination_batch
+    - 256
+  - - imagination_horizon
+    - 15
+  - - learning_rate
+    - 0.0006
+  - - learning_starts
+    - 2500
+  - - n_timesteps
+    - 30000.0
+  - - policy
+    - MultiInputPolicy
+  - - policy_kwargs
+    - dict(deter_size=128, stoch_size=32, hidden_size=128)
+  - - seq_len
+    - 32
+  - - train_freq
+    - 5
