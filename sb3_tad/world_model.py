@@ -13,7 +13,7 @@ Reward input (``reward_input``):
   reward of the previous call for the same reason. Rewards change slowly along an episode, so the head can fit
   ``r_t ~ r_{t-1}`` instead of reading the state, and imagination (which feeds back its own predictions) then
   keeps a zero reward at zero whatever the actor does. ``benchmarks/reward_shortcut.py`` measures it; on
-  Cheetah_speed at 20k-30k env steps the head with the reward input zeroed does no better than a constant.
+  Cheetah_speed at 20k-60k env steps the head with the reward input zeroed does no better than a constant.
 * ``"posterior"`` -- the authors' public code: ``q(s_t | h_t, o_t, r_t)`` with ``r_t = rewards[:, t]``;
   the prior must then predict the reward-relevant part of ``s_t`` without it.
 * ``"none"`` -- plain Dreamer: the reward is only a prediction target.
