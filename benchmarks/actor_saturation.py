@@ -23,6 +23,7 @@ import torch as th
 
 import tad_envs  # noqa: F401  (registers the ids)
 from sb3_tad import TAD
+from sb3_tad.plots import latent_from_state
 from tad_envs.wrappers import RewardObservationWrapper
 
 
@@ -34,7 +35,7 @@ def actor_saturation(model: TAD, env_id: str, task_id: int = 0, split: str = "tr
     while not done:
         action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
         start[:] = False
-        feat = th.as_tensor(np.concatenate([state[0], state[1]], -1), device=model.device)  # the carry is (h, s, a, r)
+        feat = th.as_tensor(latent_from_state(model, state), device=model.device)
         with th.no_grad():
             mean, _ = model.policy.actor._stats(feat)
         means.append(mean.cpu().numpy()[0])
