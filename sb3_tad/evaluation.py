@@ -301,16 +301,22 @@ def evaluate_task_distribution(
         if splits_seen != {split}:
             raise ValueError(f"the VecEnv's envs are on split(s) {sorted(splits_seen)}, but split {split!r} is being evaluated")
         distribution = vec_env.get_attr("task_distribution")[0]
+        fixed = vec_env.get_attr("fixed_task")[0]
     else:
         vec_env, own_env = None, True
         env_id = env if isinstance(env, str) else getattr(env, "__name__", type(env).__name__)
         probe = make_eval_env(env, split, None, 1, env_kwargs)
         distribution = probe.get_attr("task_distribution")[0]
+        fixed = probe.get_attr("fixed_task")[0]
         probe.close()
-    all_tasks = distribution.tasks(split)
+    # an env made with task=... runs that one task on every split: it is the only task to evaluate
+    all_tasks = [fixed] if fixed is not None else distribution.tasks(split)
     task_ids = list(range(len(all_tasks))) if tasks is None else [int(k) for k in tasks]
     for k in task_ids:
-        distribution.task(split, k)  # raises a clear error for a bad index
+        if fixed is not None and k != 0:
+            raise ValueError(f"the env runs the fixed task {fixed.as_dict()}: its only task index is 0, got {k}")
+        if fixed is None:
+            distribution.task(split, k)  # raises a clear error for a bad index
     slots = [(k, trial) for k in task_ids for trial in range(n_episodes)]
     if vec_env is None:
         n = min(len(slots), 16) if n_envs is None else int(n_envs)
@@ -327,7 +333,7 @@ def evaluate_task_distribution(
             np.random.seed(seed % 2**32)
             for start in range(0, len(slots), vec_env.num_envs):
                 batch = slots[start : start + vec_env.num_envs]
-                _run_batch(model, vec_env, batch, per_trial, deterministic, seed + start, returns, lengths)
+                _run_batch(model, vec_env, batch, per_trial, deterministic, seed + start, returns, lengths, fixed is None)
     finally:
         np.random.set_state(np_state)
         if own_env:
@@ -357,12 +363,14 @@ def _run_batch(
     seed: int,
     returns: dict[tuple[int, int], np.ndarray],
     lengths: dict[tuple[int, int], np.ndarray],
+    pin: bool = True,
 ) -> None:
-    """Run one trial per env (env ``i`` on ``batch[i]``'s task); extra envs repeat the last task."""
+    """Run one trial per env (env ``i`` on ``batch[i]``'s task, pinned when ``pin``); extra envs repeat the last task."""
     n_envs = vec_env.num_envs
     task_of_env = [batch[min(i, len(batch) - 1)][0] for i in range(n_envs)]
-    for i, k in enumerate(task_of_env):
-        vec_env.env_method("pin_task", k, indices=[i])
+    if pin:
+        for i, k in enumerate(task_of_env):
+            vec_env.env_method("pin_task", k, indices=[i])
     vec_env.seed(seed)
     obs = vec_env.reset()
     state = None
@@ -379,7 +387,7 @@ def _run_batch(
         ep_return += reward
         ep_length += 1
         for i in np.flatnonzero(done & active):
-            if infos[i].get("task_id", task_of_env[i]) != task_of_env[i]:
+            if pin and infos[i].get("task_id", task_of_env[i]) != task_of_env[i]:
                 raise RuntimeError(
                     f"env {i} ran task {infos[i]['task_id']} while task {task_of_env[i]} was pinned: "
                     "the env does not honour pin_task"

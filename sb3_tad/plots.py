@@ -394,18 +394,18 @@ def imagine_frames(
         embed = wm.encoder(batch, (1, T))
         rssm = wm.rssm
         post = rssm.observe(embed[:, :context], act_t[:, :context], rewards[:, :context], is_first[:, :context], sample=False)
-        deter, stoch = post.deter[:, -1], post.stoch[:, -1]
-        feats = [wm.features(post.deter[0], post.stoch[0])]  # (context, F) reconstructions
-        attached_reward = rewards[:, context - 1 : context]
-        for t in range(context, T):
-            gru_reward = attached_reward if rssm.img_in_reward is not None else None
-            deter = rssm.gru_step(deter, stoch, rssm.img_inputs(act_t[:, t], gru_reward))
-            mean, _ = rssm.prior(deter)
-            stoch = mean
-            feat = wm.features(deter, stoch)
-            attached_reward = wm.predict_reward(feat).reshape(1, 1)
-            feats.append(feat)
-        all_feat = th.cat(feats, 0)  # (T, F)
+        feats = wm.features(post.deter[0], post.stoch[0])  # (context, F) reconstructions
+        recorded = iter(act_t[0, context:])  # the episode's own actions drive the imagined rows
+
+        def replay_actor(feat: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+            return next(recorded).unsqueeze(0), feat.new_zeros(1)
+
+        horizon = T - context
+        imagined = wm.imagine(
+            post.deter[:, -1], post.stoch[:, -1], rewards[:, context - 1], replay_actor, horizon,
+            noise=th.zeros(horizon, 1, rssm.stoch_size, device=device),  # prior means
+        )
+        all_feat = th.cat([feats, imagined.feats[1:, 0]], 0)  # (T, F)
         pred = wm.decoder.cnns[key](all_feat)  # (T, C, H, W) in [-0.5, 0.5]
     imagined = ((pred.clamp(-0.5, 0.5) + 0.5) * 255).round().byte().permute(0, 2, 3, 1).cpu().numpy()
     real = np.stack([o[key] for o in obs_seq])

@@ -6,8 +6,8 @@ The state is a tuple of float32 arrays ``(h, s, prev_action, prev_reward)``:
 
 * ``h`` ``(n_envs, deter_size)`` and ``s`` ``(n_envs, stoch_size)``: the filtered RSSM state;
 * ``prev_action`` ``(n_envs, action_dim)``: the action returned last, in ``[-1, 1]`` (the RSSM input ``a_{t-1}``);
-* ``prev_reward`` ``(n_envs, 1)``: the ``"prev_reward"`` of the previous observation, i.e. the reward attached
-  to the previous latent, which the paper's Eq. 5 feeds to the GRU (``reward_input="gru"``).
+* ``prev_reward`` ``(n_envs, 1)``: the ``"prev_reward"`` of the previous observation, the reward a latent reads one
+  step later with ``reward_target="arrival"`` (with ``"next"`` it reads the current observation's).
 
 ``state=None`` or ``episode_start[i]`` resets env ``i`` to zeros, as the world model does at ``is_first`` rows.
 """
@@ -28,51 +28,100 @@ from torch.nn import functional as F
 
 from sb3_tad.imagination import ReturnNormalizer
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, WorldModel, elu, mlp, run_mlp, symlog
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, REWARD_TARGETS, WorldModel, elu, mlp, run_mlp, symlog
 
 RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
+ACTOR_DISTS = ("tanh_normal", "dreamer", "bounded_normal")
+_SOFTPLUS_INV_5 = float(np.log(np.expm1(5.0)))  # softplus^-1(5): dreamer-pytorch's initial std before the tanh
+
+
 class Actor(nn.Module):
-    """Tanh-squashed diagonal Gaussian policy on the latent features (dreamer-pytorch's continuous actor).
+    """Diagonal Gaussian policy on the latent features, with actions in ``[-1, 1]``.
+
+    ``dist`` picks the parametrisation:
+
+    * ``"tanh_normal"``: ``tanh(u)``, ``u ~ N(m, s)``, unbounded mean ``m``, ``s = 0.1 + 0.9 sigmoid(raw + 2)``;
+    * ``"dreamer"`` (dreamer-pytorch, the authors' actor): ``tanh(u)``, ``u ~ N(5 tanh(m / 5),
+      softplus(raw + softplus^-1(5)) + 1e-4)``; the bounded mean keeps ``tanh`` from saturating for good;
+    * ``"bounded_normal"`` (DreamerV3): ``a ~ N(tanh(m), s)`` with ``s`` in ``[0.1, 1]`` as above, clipped to
+      ``[-1, 1]`` with a straight-through gradient; the log-probability is the Normal's, of the unclipped sample.
 
     :param feat_dim: latent feature size
     :param action_dim: action size
     :param hidden: MLP width
     :param n_layers: hidden layers
-    :param min_std: std floor; ``max_std`` the ceiling (DreamerV3 bounds the std to ``[0.1, 1]``)
+    :param min_std: std floor; ``max_std`` the ceiling (``"tanh_normal"`` and ``"bounded_normal"``)
+    :param dist: one of :data:`ACTOR_DISTS`
     """
 
-    def __init__(self, feat_dim: int, action_dim: int, hidden: int, n_layers: int = 2, min_std: float = 0.1, max_std: float = 1.0) -> None:
+    def __init__(
+        self,
+        feat_dim: int,
+        action_dim: int,
+        hidden: int,
+        n_layers: int = 2,
+        min_std: float = 0.1,
+        max_std: float = 1.0,
+        dist: str = "tanh_normal",
+    ) -> None:
         super().__init__()
+        if dist not in ACTOR_DISTS:
+            raise ValueError(f"actor dist must be one of {ACTOR_DISTS}, got {dist!r}")
         self.net = mlp(feat_dim, 2 * action_dim, hidden, n_layers)
         self.min_std, self.max_std = min_std, max_std
+        self.dist = dist
+
+    def _mean(self, raw_mean: th.Tensor) -> th.Tensor:
+        if self.dist == "dreamer":
+            return 5.0 * th.tanh(raw_mean / 5.0)
+        if self.dist == "bounded_normal":
+            return th.tanh(raw_mean)
+        return raw_mean
 
     def _stats(self, feat: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        mean, raw = run_mlp(self.net, feat).chunk(2, -1)
-        std = self.min_std + (self.max_std - self.min_std) * th.sigmoid(raw + 2.0)
-        return mean, std
+        raw_mean, raw = run_mlp(self.net, feat).chunk(2, -1)
+        if self.dist == "dreamer":
+            std = F.softplus(raw + _SOFTPLUS_INV_5) + 1e-4
+        else:
+            std = self.min_std + (self.max_std - self.min_std) * th.sigmoid(raw + 2.0)
+        return self._mean(raw_mean), std
+
+    def _squash(self, pre: th.Tensor) -> th.Tensor:
+        if self.dist == "bounded_normal":
+            return pre + (th.clamp(pre, -1.0, 1.0) - pre).detach()  # clipped, straight-through gradient
+        return th.tanh(pre)
+
+    def mode(self, feat: th.Tensor) -> th.Tensor:
+        """The deterministic action: the squashed mean (the mean itself for ``"bounded_normal"``)."""
+        mean = self._mean(run_mlp(self.net, feat)[..., : self.net[-1].out_features // 2])
+        return mean if self.dist == "bounded_normal" else th.tanh(mean)
 
     def act(self, feat: th.Tensor, deterministic: bool = False) -> th.Tensor:
         """The action alone, as :meth:`forward` draws it, without the log-probability (acting needs none)."""
         if deterministic:  # the mode needs neither the std nor noise
-            return th.tanh(run_mlp(self.net, feat)[..., : self.net[-1].out_features // 2])
+            return self.mode(feat)
         mean, std = self._stats(feat)
-        return th.tanh(mean + std * th.randn_like(mean))
+        return self._squash(mean + std * th.randn_like(mean))
 
     def forward(self, feat: th.Tensor, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor]:
-        """Reparameterised action in ``(-1, 1)`` and its log-probability (tanh-corrected), shape ``(..., A)`` and ``(...)``."""
-        mean, std = self._stats(feat)
+        """Reparameterised action in ``[-1, 1]`` and its log-probability, shape ``(..., A)`` and ``(...)``.
+
+        The log-probability is that of the action for the tanh forms (change-of-variables corrected) and that of
+        the unclipped sample for ``"bounded_normal"``; its negative is a one-sample entropy estimate.
+        """
         if deterministic:
-            action = th.tanh(mean)
+            action = self.mode(feat)
             return action, th.zeros(action.shape[:-1], device=action.device)
+        mean, std = self._stats(feat)
         eps = th.randn_like(mean)
         pre = mean + std * eps
-        action = th.tanh(pre)
         log_prob = (-0.5 * eps**2 - th.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
-        # log|d tanh(u)/du| = 2 (log 2 - u - softplus(-2u)), numerically stable at saturation
-        log_prob = log_prob - (2.0 * (np.log(2.0) - pre - F.softplus(-2.0 * pre))).sum(-1)
-        return action, log_prob
+        if self.dist != "bounded_normal":
+            # log|d tanh(u)/du| = 2 (log 2 - u - softplus(-2u)), numerically stable at saturation
+            log_prob = log_prob - (2.0 * (np.log(2.0) - pre - F.softplus(-2.0 * pre))).sum(-1)
+        return self._squash(pre), log_prob
 
 
 class TADPolicy(BasePolicy):
@@ -85,6 +134,9 @@ class TADPolicy(BasePolicy):
     :param task_param_dim: size of the task parameter vector (the ``"param"`` head's output)
     :param task_loss: ``"ce"``, ``"sc"``, ``"param"`` or ``None`` (no task head)
     :param reward_input: ``"gru"`` (paper, Eq. 5), ``"posterior"`` (authors' code) or ``"none"`` (Dreamer)
+    :param reward_target: ``"arrival"`` or ``"next"`` (:class:`sb3_tad.world_model.WorldModel`)
+    :param actor_dist: the actor's parametrisation, one of :data:`ACTOR_DISTS` (see :class:`Actor`)
+    :param actor_layers: the actor's hidden layers (dreamer-pytorch: 4)
     :param deter_size: GRU state size (128: a CPU-friendly size; dreamer-pytorch uses 200)
     :param stoch_size: Gaussian latent size
     :param hidden_size: MLP width of the world model, actor and critic (dreamer-pytorch: 200)
@@ -119,6 +171,9 @@ class TADPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         embed_size: int | None = None,
+        reward_target: str = "arrival",
+        actor_dist: str = "tanh_normal",
+        actor_layers: int = 2,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}
@@ -136,10 +191,17 @@ class TADPolicy(BasePolicy):
             raise ValueError(f"task_loss must be one of {TASK_LOSS_KINDS}, got {task_loss!r}")
         if reward_input not in REWARD_INPUTS:
             raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
+        if reward_target not in REWARD_TARGETS:
+            raise ValueError(f"reward_target must be one of {REWARD_TARGETS}, got {reward_target!r}")
+        if actor_dist not in ACTOR_DISTS:
+            raise ValueError(f"actor_dist must be one of {ACTOR_DISTS}, got {actor_dist!r}")
+        if isinstance(actor_layers, bool) or not isinstance(actor_layers, (int, np.integer)) or actor_layers < 1:
+            raise ValueError(f"actor_layers must be a positive int, got {actor_layers!r}")
         if task_loss == "param" and task_param_dim < 1:
             raise ValueError("task_loss='param' needs task_param_dim >= 1 (the env's task_distribution.param_dim)")
         self.n_tasks, self.task_param_dim = int(n_tasks), int(task_param_dim)
-        self.task_loss, self.reward_input = task_loss, reward_input
+        self.task_loss, self.reward_input, self.reward_target = task_loss, reward_input, reward_target
+        self.actor_dist, self.actor_layers = actor_dist, int(actor_layers)
         self.deter_size, self.stoch_size, self.hidden_size, self.cnn_depth = deter_size, stoch_size, hidden_size, cnn_depth
         self.task_head_hidden, self.task_embed_dim = task_head_hidden, task_embed_dim
         self.embed_size = embed_size
@@ -163,8 +225,9 @@ class TADPolicy(BasePolicy):
             reward_input=self.reward_input,  # type: ignore[arg-type]
             task_head=head,
             embed_size=self.embed_size,
+            reward_target=self.reward_target,  # type: ignore[arg-type]
         )
-        self.actor = Actor(feat_dim, self.action_dim, self.hidden_size)
+        self.actor = Actor(feat_dim, self.action_dim, self.hidden_size, self.actor_layers, dist=self.actor_dist)
         self.critic = mlp(feat_dim, 1, self.hidden_size, 2)
         self.critic_target = mlp(feat_dim, 1, self.hidden_size, 2)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -184,6 +247,9 @@ class TADPolicy(BasePolicy):
             task_param_dim=self.task_param_dim,
             task_loss=self.task_loss,
             reward_input=self.reward_input,
+            reward_target=self.reward_target,
+            actor_dist=self.actor_dist,
+            actor_layers=self.actor_layers,
             deter_size=self.deter_size,
             stoch_size=self.stoch_size,
             hidden_size=self.hidden_size,
@@ -324,10 +390,12 @@ class TADPolicy(BasePolicy):
         wm = self._modules["world_model"]
         rssm, encoder = wm._modules["rssm"], wm._modules["encoder"]
         layers = rssm._modules
+        # the reward this step's latent reads (RSSM.latent_rewards): the previous call's with lag 1, else the latest
+        latent_reward = prev_reward if rssm.reward_lag else reward_now
         # RSSM.img_inputs + RSSM.gru_step
         x = F.linear(prev_action, layers["img_in_action"]._parameters["weight"])
         if layers.get("img_in_reward") is not None:  # reward_input="gru" (otherwise None: not a submodule)
-            x = x + F.linear(symlog(prev_reward), layers["img_in_reward"]._parameters["weight"])
+            x = x + F.linear(symlog(latent_reward), layers["img_in_reward"]._parameters["weight"])
         p = layers["img_in_stoch"]._parameters
         x = elu(F.linear(stoch, p["weight"], p["bias"]) + x)
         p = layers["gru"]._parameters
@@ -340,19 +408,18 @@ class TADPolicy(BasePolicy):
         # RSSM.post_inputs + RSSM.posterior
         y = F.linear(embed, layers["post_in_embed"]._parameters["weight"])
         if layers.get("post_in_reward") is not None:  # reward_input="posterior"
-            y = y + F.linear(symlog(reward_now), layers["post_in_reward"]._parameters["weight"])
+            y = y + F.linear(symlog(latent_reward), layers["post_in_reward"]._parameters["weight"])
         p = layers["post_in_deter"]._parameters
         y = elu(F.linear(deter, p["weight"], p["bias"]) + y)
         p = layers["post_out"]._parameters
         mean, raw_std = F.linear(y, p["weight"], p["bias"]).chunk(2, -1)
-        net = self._modules["actor"]._modules["net"]
+        actor = self._modules["actor"]
         if deterministic:  # the posterior mean and the actor's mode (Actor.act)
             stoch = mean
-            out = run_mlp(net, th.cat([deter, stoch], -1))
-            return deter, stoch, th.tanh(out[..., : out.shape[-1] // 2])
+            return deter, stoch, actor.mode(th.cat([deter, stoch], -1))
         std = F.softplus(raw_std) + rssm.min_std
         stoch = mean + std * th.randn_like(std)
-        return deter, stoch, self._modules["actor"].act(th.cat([deter, stoch], -1))
+        return deter, stoch, actor.act(th.cat([deter, stoch], -1))
 
     def _unscale(self, scaled: np.ndarray) -> np.ndarray:
         """SB3's ``unscale_action`` (``low + 0.5 (a + 1) (high - low)``, bit for bit) with cached bounds."""

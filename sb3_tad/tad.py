@@ -48,7 +48,7 @@ from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.imagination import lambda_return
 from sb3_tad.policies import TADPolicy
 from sb3_tad.task_losses import TASK_LOSS_KINDS, task_loss
-from sb3_tad.world_model import REWARD_INPUTS, observation_layout, run_mlp, symexp, symlog
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_TARGETS, observation_layout, run_mlp, symexp, symlog
 from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is_reward_informed
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
@@ -86,8 +86,12 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
     :param task_loss: task term kind: ``"ce"``, ``"sc"``, ``"param"`` or ``None``
     :param task_loss_weight: weight of the task term in the world-model loss
     :param sc_temperature: temperature of the supervised contrastive loss (0.1 in the paper)
-    :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"``
-    :param free_nats: free nats of each KL part (per step)
+    :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"``: the route by which the latent reads rewards
+    :param reward_target: ``"arrival"`` (the reward head predicts the reward of arriving at a row, the latent reads
+        the reward one row back) or ``"next"`` (the latent reads the reward that arrives with the observation, the
+        paper's Eq. 5 indexing; the head predicts the next one, the authors' code); see :mod:`sb3_tad.world_model`
+    :param free_nats: floor, per step, of the KL term that regularises the posterior (the prior's term is not
+        floored; see :meth:`sb3_tad.world_model.WorldModel.loss`)
     :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing; 0.5 = plain KL)
     :param kl_scale: KL weight
     :param actor_lr: actor learning rate
@@ -144,6 +148,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         task_loss_weight: float = 1.0,
         sc_temperature: float = 0.1,
         reward_input: str = "gru",
+        reward_target: str = "arrival",
         free_nats: float = 1.0,
         kl_balance: float = 0.8,
         kl_scale: float = 1.0,
@@ -177,6 +182,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             raise ValueError(f"task_loss must be one of {TASK_LOSS_KINDS}, got {task_loss!r}")
         if reward_input not in REWARD_INPUTS:
             raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
+        if reward_target not in REWARD_TARGETS:
+            raise ValueError(f"reward_target must be one of {REWARD_TARGETS}, got {reward_target!r}")
         for name, value in (("seq_len", seq_len), ("batch_size", batch_size), ("imagination_horizon", imagination_horizon), ("imagination_batch", imagination_batch)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -212,6 +219,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.task_loss_weight = task_loss_weight
         self.sc_temperature = sc_temperature
         self.reward_input = reward_input
+        self.reward_target = reward_target
         self.free_nats = free_nats
         self.kl_balance = kl_balance
         self.kl_scale = kl_scale
@@ -321,6 +329,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             task_param_dim=self.task_param_dim,
             task_loss=self.task_loss,
             reward_input=self.reward_input,
+            reward_target=self.reward_target,
             actor_lr=self.actor_lr,
             critic_lr=self.critic_lr,
             **self.policy_kwargs,
@@ -492,31 +501,11 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         idx = th.randperm(start_feat.shape[0], device=start_feat.device)[:n]
         feat = start_feat[idx]
         deter, stoch = feat[:, : rssm.deter_size], feat[:, rssm.deter_size :]
-        attached_reward = start_reward[idx].unsqueeze(-1)  # the reward attached to each start latent (row reward)
-        horizon = self.imagination_horizon
-        gru_reward = self.reward_input == "gru"
 
         wm.requires_grad_(False)  # gradients flow through the dynamics into the actor, not into the model
         try:
-            feats = [feat]
-            log_probs = []
-            # rewards[0] (arriving at the start latent) is never used by the returns; the replay reward fills it
-            step_rewards = [attached_reward.squeeze(-1)]
-            noise = th.randn(horizon, n, rssm.stoch_size, device=feat.device)
-            for k in range(horizon):
-                action, log_prob = actor(feats[-1])
-                deter = rssm.gru_step(deter, stoch, rssm.img_inputs(action, attached_reward if gru_reward else None))
-                mean, std = rssm.prior(deter)
-                stoch = mean + std * noise[k]
-                feats.append(wm.features(deter, stoch))
-                log_probs.append(log_prob)
-                if gru_reward:
-                    # The GRU needs this reward at the next step anyway: keep its graph for the actor's return
-                    # instead of running the reward head over the whole trajectory a second time.
-                    step_rewards.append(wm.predict_reward(feats[-1]))
-                    attached_reward = step_rewards[-1].detach().unsqueeze(-1)
-            traj = th.stack(feats)  # (H + 1, n, F): one stack, not a concatenation per step
-            rewards = th.stack(step_rewards) if gru_reward else wm.predict_reward(traj)
+            imagined = wm.imagine(deter, stoch, start_reward[idx], actor, self.imagination_horizon)
+            traj, rewards, log_probs = imagined.feats, imagined.rewards, imagined.log_probs
             # Until a true termination has been seen, the continue head's target was always 1; using its imperfect
             # output would let negative-reward tasks "gain" by steering towards predicted termination.
             cont = wm.continue_prob(traj) if self._seen_terminal else th.ones_like(rewards)
@@ -533,7 +522,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             weights = th.cumprod(th.cat([th.ones_like(cont[:1]), cont[1:-1]], 0), 0)
         policy.return_normalizer.update(returns)
         scale = policy.return_normalizer.scale
-        entropy = -th.stack(log_probs)  # (H, n) sample estimate of the tanh-Gaussian entropy
+        entropy = -log_probs  # (H, n) sample estimate of the actor's entropy
         if self.log_entropy_coef is not None:
             assert self.entropy_coef_optimizer is not None and isinstance(self.target_entropy, float)
             entropy_coef = th.exp(self.log_entropy_coef.detach())

@@ -4,19 +4,29 @@ Row convention (DreamerV3, shared with :mod:`sb3_tad.buffers`): row ``t`` of a s
 ``(o_t, a_{t-1}, r_{t-1})`` where ``r_{t-1}`` is the reward received on arriving at ``o_t``
 (``rewards[:, t]``) and ``a_{t-1}`` the action that led there; both are zero at ``is_first``.
 
-Reward input (``reward_input``):
+Reward input (``reward_input``), the route by which the latent reads rewards:
 
-* ``"gru"`` -- the paper's Eq. 5, ``h_t = f(h_{t-1}, s_{t-1}, a_{t-1}, r_{t-1})``. In PlaNet's notation
-  the reward model is ``p(r_t | s_t)``, so ``r_{t-1}`` is the reward *attached to the previous latent*
-  ``s_{t-1}``: in rows that is ``rewards[:, t - 1]``, one row back. The reward head at step ``t``
-  predicts ``rewards[:, t]``, so it never sees its own target; the policy's recurrent state carries the
-  reward of the previous call for the same reason. Rewards change slowly along an episode, so the head can fit
-  ``r_t ~ r_{t-1}`` instead of reading the state, and imagination (which feeds back its own predictions) then
-  keeps a zero reward at zero whatever the actor does. ``benchmarks/reward_shortcut.py`` measures it; on
-  Cheetah_speed at 20k-60k env steps the head with the reward input zeroed does no better than a constant.
-* ``"posterior"`` -- the authors' public code: ``q(s_t | h_t, o_t, r_t)`` with ``r_t = rewards[:, t]``;
-  the prior must then predict the reward-relevant part of ``s_t`` without it.
+* ``"gru"`` -- the paper's Eq. 5: the GRU reads a reward together with ``s_{t-1}`` and ``a_{t-1}``;
+* ``"posterior"`` -- the authors' public code: ``q(s_t | h_t, o_t, r)``; the prior, which imagination samples,
+  must then predict the reward-relevant part of ``s_t`` without it;
 * ``"none"`` -- plain Dreamer: the reward is only a prediction target.
+
+Reward timing (``reward_target``), the same for both routes; the reward head never sees its own target:
+
+* ``"arrival"`` -- the latent at row ``t`` reads ``rewards[:, t - 1]`` (one row back); the head at row ``t``
+  predicts ``rewards[:, t]``, the reward of arriving at ``o_t`` (dreamer-pytorch's and DreamerV3's alignment);
+* ``"next"`` -- the latent at row ``t`` reads ``rewards[:, t]``, the reward that arrives with ``o_t`` (the paper's
+  Eq. 5 indexing, ``r_{t-1} = R(s_{t-1}, a_{t-1})`` into ``h_t``); the head at row ``t`` predicts
+  ``rewards[:, t + 1]``, the reward of the next transition (the authors' ``use_paper_reward``); the last row of a
+  sequence, and a row whose successor starts an episode, have no target.
+
+With ``"arrival"`` the policy acts on the reward one step late; with ``"next"`` it acts on the latest reward but the
+head predicts a reward whose action it has not seen yet (the data policy's next action).
+
+In imagination (:meth:`WorldModel.imagine`) the ``"gru"`` route feeds back the head's own predictions, *with* their
+gradient: an imagined reward then depends on earlier actions through every later GRU input, as the model says it
+does. A head that leans on its reward input (rewards are autocorrelated) would otherwise pass the actor almost no
+gradient: with the input detached, only the one-step change of a predicted reward would depend on the action.
 
 The observation's ``"prev_reward"`` and ``"prev_action"`` keys are never encoded: the reward reaches the
 model only through the route chosen above, and the action is already an RSSM input.
@@ -24,7 +34,7 @@ model only through the route chosen above, and the action is already an RSSM inp
 
 from __future__ import annotations
 
-from typing import Any, Literal, NamedTuple
+from typing import Any, Callable, Literal, NamedTuple
 
 import numpy as np
 import torch as th
@@ -40,6 +50,8 @@ except ImportError:  # pragma: no cover
 
 RewardInput = Literal["gru", "posterior", "none"]
 REWARD_INPUTS = ("gru", "posterior", "none")
+RewardTarget = Literal["arrival", "next"]
+REWARD_TARGETS = ("arrival", "next")
 
 
 # copysign(v, x) is sign(x) * v for v >= 0 (up to the sign of a zero), in one kernel instead of two.
@@ -310,6 +322,8 @@ class RSSM(nn.Module):
     :param hidden_size: width of the input/prior/posterior layers
     :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"`` (see the module docstring)
     :param min_std: floor of the latent's standard deviation (dreamer-pytorch: 0.1)
+    :param reward_lag: ``1``: the latent at row ``t`` reads ``rewards[:, t - 1]``; ``0``: ``rewards[:, t]``
+        (``reward_target`` ``"arrival"`` and ``"next"`` of :class:`WorldModel`)
     """
 
     def __init__(
@@ -321,12 +335,16 @@ class RSSM(nn.Module):
         hidden_size: int = 200,
         reward_input: RewardInput = "gru",
         min_std: float = 0.1,
+        reward_lag: int = 1,
     ) -> None:
         super().__init__()
         if reward_input not in REWARD_INPUTS:
             raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
+        if reward_lag not in (0, 1):
+            raise ValueError(f"reward_lag must be 0 or 1, got {reward_lag!r}")
         self.action_dim, self.deter_size, self.stoch_size = action_dim, deter_size, stoch_size
         self.reward_input = reward_input
+        self.reward_lag = int(reward_lag)
         self.min_std = min_std
         self.img_in_stoch = nn.Linear(stoch_size, hidden_size)
         self.img_in_action = nn.Linear(action_dim, hidden_size, bias=False)
@@ -351,7 +369,7 @@ class RSSM(nn.Module):
         return self._stats(run_mlp(self.prior_net, deter))
 
     def img_inputs(self, action: th.Tensor, gru_reward: th.Tensor | None) -> th.Tensor:
-        """The action (and, for ``"gru"``, the symlog reward of the previous latent) term of the GRU input."""
+        """The action (and, for ``"gru"``, the symlog of the reward the new latent reads) term of the GRU input."""
         x = F.linear(action, self.img_in_action.weight)
         if self.img_in_reward is not None:
             assert gru_reward is not None, "reward_input='gru' needs the reward attached to the previous latent"
@@ -359,10 +377,10 @@ class RSSM(nn.Module):
         return x
 
     def post_inputs(self, embed: th.Tensor, post_reward: th.Tensor | None) -> th.Tensor:
-        """The embedding (and, for ``"posterior"``, the symlog current reward) term of the posterior input."""
+        """The embedding (and, for ``"posterior"``, the symlog of the reward the latent reads) term of the posterior input."""
         x = F.linear(embed, self.post_in_embed.weight)
         if self.post_in_reward is not None:
-            assert post_reward is not None, "reward_input='posterior' needs the row's reward"
+            assert post_reward is not None, "reward_input='posterior' needs the reward the latent reads"
             x = x + F.linear(symlog(post_reward), self.post_in_reward.weight)
         return x
 
@@ -375,9 +393,30 @@ class RSSM(nn.Module):
         return th.gru_cell(x, deter, gru.weight_ih, gru.weight_hh, gru.bias_ih, gru.bias_hh)
 
     def posterior(self, deter: th.Tensor, post_in: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """Mean and std of ``q(s_t | h_t, o_t(, r_t))`` given the precomputed embedding/reward term."""
+        """Mean and std of ``q(s_t | h_t, o_t(, r))`` given the precomputed embedding/reward term."""
         x = elu(F.linear(deter, self.post_in_deter.weight, self.post_in_deter.bias) + post_in)
         return self._stats(F.linear(x, self.post_out.weight, self.post_out.bias))
+
+    def img_step(
+        self, deter: th.Tensor, stoch: th.Tensor, action: th.Tensor, reward: th.Tensor | None, noise: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """One prior step: ``h' = GRU(h, [s, a(, r)])``, ``s' ~ p(s' | h')`` (the mean when ``noise`` is None).
+
+        :param reward: ``(n, 1)`` the reward the new latent reads (``"gru"`` only; ignored otherwise)
+        """
+        deter = self.gru_step(deter, stoch, self.img_inputs(action, reward if self.img_in_reward is not None else None))
+        mean, std = self.prior(deter)
+        return deter, (mean + std * noise if noise is not None else mean)
+
+    def latent_rewards(self, rewards: th.Tensor, is_first: th.Tensor) -> th.Tensor | None:
+        """``(B, T, 1)``: the reward the latent at each row reads (``reward_lag`` rows back, zero at ``is_first``);
+        None for ``reward_input="none"``."""
+        if self.reward_input == "none":
+            return None
+        rew = rewards.float().unsqueeze(-1)
+        if self.reward_lag:
+            rew = th.cat([th.zeros_like(rew[:, :1]), rew[:, :-1]], 1)
+        return rew * (1.0 - is_first.float()).unsqueeze(-1)
 
     def observe(
         self,
@@ -394,7 +433,8 @@ class RSSM(nn.Module):
 
         :param embed: ``(B, T, E)`` observation embeddings
         :param actions: ``(B, T, A)`` action that led to each row (zeros at ``is_first``)
-        :param rewards: ``(B, T)`` reward received on arriving at each row (zero at ``is_first``)
+        :param rewards: ``(B, T)`` reward received on arriving at each row (zero at ``is_first``); each row's latent
+            reads the one ``reward_lag`` rows back
         :param is_first: ``(B, T)`` episode starts
         :param sample: sample the posterior (training) or take its mean
         """
@@ -402,10 +442,9 @@ class RSSM(nn.Module):
         assert actions.shape == (B, T, self.action_dim), f"actions {tuple(actions.shape)} != {(B, T, self.action_dim)}"
         assert rewards.shape == (B, T) and is_first.shape == (B, T), "rewards and is_first must be (B, T)"
         keep = (1.0 - is_first.float()).unsqueeze(-1)  # (B, T, 1)
-        rew = rewards.float().unsqueeze(-1)
-        # Eq. 5's r_{t-1}: the reward of row t-1 (attached to s_{t-1}); zero at sequence and episode starts.
-        gru_rew = th.cat([th.zeros_like(rew[:, :1]), rew[:, :-1]], 1) * keep if self.reward_input == "gru" else None
-        post_rew = rew if self.reward_input == "posterior" else None
+        latent_rew = self.latent_rewards(rewards, is_first)
+        gru_rew = latent_rew if self.reward_input == "gru" else None
+        post_rew = latent_rew if self.reward_input == "posterior" else None
         img_in = self.img_inputs(actions.float() * keep, gru_rew)  # (B, T, H): batched before the loop
         post_in = self.post_inputs(embed, post_rew)
         noise = th.randn(T, B, self.stoch_size, device=embed.device) if sample else None
@@ -433,6 +472,20 @@ class RSSM(nn.Module):
 
 
 # --------------------------------------------------------------------------- the whole model
+class Imagination(NamedTuple):
+    """A latent rollout from :meth:`WorldModel.imagine`; ``H`` steps from ``n`` start states.
+
+    ``rewards[k]`` is the reward of arriving at state ``k`` (``rewards[0]``, before the rollout, is not a return
+    term), the alignment of :func:`sb3_tad.imagination.lambda_return`.
+    """
+
+    feats: th.Tensor  # (H + 1, n, F), feats[0] the start states
+    actions: th.Tensor  # (H, n, A), actions[k] taken at state k
+    log_probs: th.Tensor  # (H, n)
+    rewards: th.Tensor  # (H + 1, n)
+    reward_inputs: th.Tensor | None  # (H, n): the reward the GRU read on entering state k + 1 ("gru" only)
+
+
 class WorldModelLosses(NamedTuple):
     """Per-term scalar losses and the filtered states (for imagination starts)."""
 
@@ -455,6 +508,8 @@ class WorldModel(nn.Module):
     :param task_head: the task model ``p(M | h_t, s_t)`` or ``None``
     :param min_std: latent std floor
     :param embed_size: output size of the state-vector encoder (``hidden_size`` when None)
+    :param reward_target: ``"arrival"`` or ``"next"``: which reward the head predicts and, one row earlier, which
+        reward the latent reads (see the module docstring)
     """
 
     def __init__(
@@ -469,12 +524,17 @@ class WorldModel(nn.Module):
         task_head: nn.Module | None = None,
         min_std: float = 0.1,
         embed_size: int | None = None,
+        reward_target: RewardTarget = "arrival",
     ) -> None:
         super().__init__()
+        if reward_target not in REWARD_TARGETS:
+            raise ValueError(f"reward_target must be one of {REWARD_TARGETS}, got {reward_target!r}")
+        self.reward_target = reward_target
         if REWARD_KEY not in observation_space.spaces:
             raise ValueError(f"the observation space has no {REWARD_KEY!r} key: wrap the env with RewardObservationWrapper")
         self.encoder = MultiEncoder(observation_space, hidden_size, cnn_depth, embed_size)
-        self.rssm = RSSM(action_dim, self.encoder.out_dim, deter_size, stoch_size, hidden_size, reward_input, min_std)
+        lag = 1 if reward_target == "arrival" else 0
+        self.rssm = RSSM(action_dim, self.encoder.out_dim, deter_size, stoch_size, hidden_size, reward_input, min_std, lag)
         feat = self.rssm.feat_dim
         self.decoder = MultiDecoder(self.encoder, feat, hidden_size, cnn_depth)
         self.reward_head = mlp(feat, 1, hidden_size, 2)
@@ -496,6 +556,74 @@ class WorldModel(nn.Module):
     def continue_prob(self, feat: th.Tensor) -> th.Tensor:
         return th.sigmoid(run_mlp(self.continue_head, feat).squeeze(-1))
 
+    def reward_targets(self, rewards: th.Tensor, is_first: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The reward head's target at each row and where it exists, both ``(B, T)`` (see ``reward_target``)."""
+        rewards = rewards.float()
+        valid = 1.0 - is_first.float()
+        if self.reward_target == "arrival":
+            return rewards, valid
+        target = th.cat([rewards[:, 1:], th.zeros_like(rewards[:, :1])], 1)
+        return target, th.cat([valid[:, 1:], th.zeros_like(valid[:, :1])], 1)
+
+    def imagine(
+        self,
+        deter: th.Tensor,
+        stoch: th.Tensor,
+        start_reward: th.Tensor,
+        actor: Callable[[th.Tensor], tuple[th.Tensor, th.Tensor]],
+        horizon: int,
+        noise: th.Tensor | None = None,
+    ) -> Imagination:
+        """Roll the prior forward ``horizon`` steps from ``(deter, stoch)``, acting with ``actor(feat)``.
+
+        Gradients flow through the dynamics (and, for ``"gru"``, through the fed-back predicted rewards) into the
+        actions; freeze the model's parameters (``requires_grad_(False)``) to train an actor only.
+
+        :param deter: ``(n, deter_size)`` start states (posterior, usually detached)
+        :param stoch: ``(n, stoch_size)``
+        :param start_reward: ``(n,)`` the reward of arriving at each start row (``rewards[:, t]`` of replay); with
+            ``reward_target="arrival"`` it is what the first imagined step reads
+        :param actor: ``feat -> (action, log_prob)`` with shapes ``(n, A)`` and ``(n,)``
+        :param horizon: imagined steps ``H >= 1``
+        :param noise: ``(H, n, stoch_size)`` standard normal noise of the prior samples (drawn here when None)
+        """
+        rssm = self.rssm
+        n = deter.shape[0]
+        assert deter.shape == (n, rssm.deter_size) and stoch.shape == (n, rssm.stoch_size), "start state shapes"
+        assert start_reward.shape == (n,), f"start_reward must be (n,) = ({n},), got {tuple(start_reward.shape)}"
+        if noise is None:
+            noise = th.randn(horizon, n, rssm.stoch_size, device=deter.device)
+        gru_route, arrival = rssm.reward_input == "gru", self.reward_target == "arrival"
+        feats = [self.features(deter, stoch)]
+        actions, log_probs, rewards, reward_inputs = [], [], [start_reward.float()], []
+        # "arrival": the reward of arriving at z_k is the head at z_k; "next": the head at z_k predicts the reward of
+        # arriving at z_{k+1}. Only the "gru" route needs the rewards inside the loop (as GRU inputs).
+        fed = start_reward.float() if arrival else None
+        for k in range(horizon):
+            if gru_route and not arrival:
+                fed = self.predict_reward(feats[-1])
+                rewards.append(fed)
+            action, log_prob = actor(feats[-1])
+            if gru_route:
+                reward_inputs.append(fed)
+            deter, stoch = rssm.img_step(deter, stoch, action, fed.unsqueeze(-1) if gru_route else None, noise[k])
+            feats.append(self.features(deter, stoch))
+            actions.append(action)
+            log_probs.append(log_prob)
+            if gru_route and arrival:
+                fed = self.predict_reward(feats[-1])
+                rewards.append(fed)
+        traj = th.stack(feats)  # (H + 1, n, F): one stack, not a concatenation per step
+        if gru_route:
+            reward_seq = th.stack(rewards)
+        elif arrival:  # one batched head call over the trajectory; row 0 is replaced by the start reward
+            reward_seq = th.cat([start_reward.float().unsqueeze(0), self.predict_reward(traj[1:])])
+        else:
+            reward_seq = th.cat([start_reward.float().unsqueeze(0), self.predict_reward(traj[:-1])])
+        return Imagination(
+            traj, th.stack(actions), th.stack(log_probs), reward_seq, th.stack(reward_inputs) if gru_route else None
+        )
+
     def loss(
         self,
         observations: dict[str, th.Tensor],
@@ -513,7 +641,7 @@ class WorldModel(nn.Module):
 
         KL balancing (DreamerV2/V3): ``kl_balance`` of the KL trains the prior towards the (stopped) posterior,
         the rest regularises the posterior and is clipped below at ``free_nats`` per step (free nats).
-        The reward term is masked at ``is_first`` rows, whose reward is the padding zero.
+        The reward term is masked where the head has no target (see :meth:`reward_targets`).
         """
         B, T = rewards.shape
         embed = self.encoder(observations, (B, T))
@@ -521,8 +649,8 @@ class WorldModel(nn.Module):
         feat = self.features(states.deter, states.stoch)
 
         recon = self.decoder.loss(feat, observations).mean()
-        valid = 1.0 - is_first.float()
-        reward_err = (run_mlp(self.reward_head, feat).squeeze(-1) - symlog(rewards.float())) ** 2
+        target, valid = self.reward_targets(rewards, is_first)
+        reward_err = (run_mlp(self.reward_head, feat).squeeze(-1) - symlog(target)) ** 2
         reward_loss = 0.5 * (reward_err * valid).sum() / valid.sum().clamp(min=1.0)
         cont_target = 1.0 - is_terminal.float()
         cont_loss = F.binary_cross_entropy_with_logits(run_mlp(self.continue_head, feat).squeeze(-1), cont_target)

@@ -251,6 +251,11 @@ class TaskDistributionEnv(gym.Env):
         """The observation of the current physics state."""
         raise NotImplementedError
 
+    @property
+    def fixed_task(self) -> Task | None:
+        """The task given as ``task=`` at make time (every episode runs it, whatever the split), else None."""
+        return self._fixed_task
+
     # --------------------------------------------------------------- gymnasium API
     def pin_task(self, task_id: int | None) -> None:
         """Pin task ``task_id`` of the split for all following resets (``None`` unpins)."""

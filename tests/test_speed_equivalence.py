@@ -24,11 +24,15 @@ def _obs_space(keys: int = 2) -> spaces.Dict:
     return spaces.Dict(subspaces)
 
 
-def _policy(reward_input: str, keys: int = 2, embed_size: int | None = None) -> TADPolicy:
+def _policy(
+    reward_input: str, keys: int = 2, embed_size: int | None = None, reward_target: str = "arrival",
+    actor_dist: str = "tanh_normal",
+) -> TADPolicy:
     th.manual_seed(0)
     return TADPolicy(
         _obs_space(keys), ACTION_SPACE, lambda _: 1e-3, task_loss=None, reward_input=reward_input,
-        deter_size=12, stoch_size=4, hidden_size=10, embed_size=embed_size,
+        deter_size=12, stoch_size=4, hidden_size=10, embed_size=embed_size, reward_target=reward_target,
+        actor_dist=actor_dist,
     )  # fmt: skip
 
 
@@ -44,19 +48,22 @@ def _reference_step(policy: TADPolicy, obs: dict[str, np.ndarray], state, starts
         keep = 1.0 - th.as_tensor(starts, dtype=th.float32).reshape(n, 1)
         deter, stoch, prev_a, prev_r = (th.as_tensor(x) * keep for x in state)
         reward_now = th.as_tensor(obs["prev_reward"]).reshape(n, 1)
+        latent_r = prev_r if policy.reward_target == "arrival" else reward_now
         x = rssm.img_in_action(prev_a)
         if rssm.img_in_reward is not None:
-            x = x + rssm.img_in_reward(symlog(prev_r))
+            x = x + rssm.img_in_reward(symlog(latent_r))
         deter = rssm.gru(F.elu(rssm.img_in_stoch(stoch) + x), deter)
         vec = th.cat([th.as_tensor(obs[k]).reshape(n, -1) for k in wm.encoder.layout.vector_keys], -1)
         embed = wm.encoder.mlp(symlog(vec))
         y = rssm.post_in_embed(embed)
         if rssm.post_in_reward is not None:
-            y = y + rssm.post_in_reward(symlog(reward_now))
+            y = y + rssm.post_in_reward(symlog(latent_r))
         mean, raw = rssm.post_out(F.elu(rssm.post_in_deter(deter) + y)).chunk(2, -1)
         if deterministic:
             stoch = mean
-            action = th.tanh(actor.net(th.cat([deter, stoch], -1)).chunk(2, -1)[0])
+            raw_mean = actor.net(th.cat([deter, stoch], -1)).chunk(2, -1)[0]
+            action = {"tanh_normal": th.tanh(raw_mean), "dreamer": th.tanh(5 * th.tanh(raw_mean / 5)),
+                      "bounded_normal": th.tanh(raw_mean)}[actor.dist]
         else:
             stoch = mean + (F.softplus(raw) + rssm.min_std) * th.randn_like(mean)
             action = actor(th.cat([deter, stoch], -1))[0]
@@ -67,8 +74,9 @@ def _reference_step(policy: TADPolicy, obs: dict[str, np.ndarray], state, starts
 @pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
 @pytest.mark.parametrize("deterministic", [True, False])
 @pytest.mark.parametrize("n_envs,keys", [(1, 1), (3, 2)])
-def test_predict_is_bit_identical_to_the_module_calls(reward_input, deterministic, n_envs, keys):
-    policy = _policy(reward_input, keys)
+@pytest.mark.parametrize("reward_target,actor_dist", [("arrival", "tanh_normal"), ("next", "dreamer"), ("next", "bounded_normal")])
+def test_predict_is_bit_identical_to_the_module_calls(reward_input, deterministic, n_envs, keys, reward_target, actor_dist):
+    policy = _policy(reward_input, keys, reward_target=reward_target, actor_dist=actor_dist)
     rng = np.random.default_rng(0)
     state = policy.initial_state(n_envs)
     ref_state = state

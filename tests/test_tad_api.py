@@ -289,28 +289,6 @@ def test_actor_act_draws_what_forward_draws():
     th.testing.assert_close(actor.act(feat, deterministic=True), actor(feat, deterministic=True)[0])
 
 
-def test_imagination_rewards_are_the_reward_heads():
-    """With reward_input='gru' the imagined rewards come from the per-step reward head (no second pass over the
-    trajectory): the logged imagined reward equals the reward head on the imagined features."""
-    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **{**TINY, "learning_starts": 100})
-    model.learn(100)
-    captured = {}
-    wm = model.policy.world_model
-    original = wm.predict_reward
-
-    def spy(feat):
-        out = original(feat)
-        captured.setdefault("calls", []).append(feat.shape)
-        return out
-
-    wm.predict_reward = spy  # type: ignore[method-assign]
-    model.train(gradient_steps=1, batch_size=model.batch_size)
-    # one (n, F) call per imagined step and none over the whole (H + 1, n, F) trajectory
-    assert len(captured["calls"]) == model.imagination_horizon
-    assert all(len(shape) == 2 for shape in captured["calls"])
-    assert np.isfinite(model.logger.name_to_value["train/imagined_reward"])
-
-
 def test_predict_obs_errors_and_pixel_strides():
     model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
     env = RewardObservationWrapper(ToySpeedEnv())

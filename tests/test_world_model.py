@@ -64,10 +64,10 @@ def test_is_first_resets_the_carry(reward_input):
     assert not th.allclose(again.deter[:, :cut], full.deter[:, :cut])
 
 
-def _changed_steps(reward_input: str, t: int) -> np.ndarray:
+def _changed_steps(reward_input: str, t: int, reward_lag: int = 1) -> np.ndarray:
     """Which steps' features change when only rewards[:, t] changes."""
     th.manual_seed(0)
-    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input)
+    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input, reward_lag=reward_lag)
     embed, actions, rewards, is_first = _inputs()
     base = rssm.observe(embed, actions, rewards, is_first, sample=False)
     rewards2 = rewards.clone()
@@ -78,19 +78,23 @@ def _changed_steps(reward_input: str, t: int) -> np.ndarray:
     return (feat - feat2).detach().abs().amax((0, 2)).numpy() > 1e-6
 
 
-def test_reward_routing_gru_is_one_row_back():
-    """Eq. 5: the reward of row t (the reward head's target at t) enters the GRU at t + 1, never at t."""
-    changed = _changed_steps("gru", t=2)
+@pytest.mark.parametrize("reward_input", ["gru", "posterior"])
+def test_reward_routing_lag_one_reads_one_row_back(reward_input):
+    """reward_target="arrival": the reward of row t (the head's target at t) reaches the latent at t + 1, never at t."""
+    changed = _changed_steps(reward_input, t=2, reward_lag=1)
     assert list(changed) == [False, False, False, True, True, True]
 
 
-def test_reward_routing_posterior_is_same_row():
-    changed = _changed_steps("posterior", t=2)
+@pytest.mark.parametrize("reward_input", ["gru", "posterior"])
+def test_reward_routing_lag_zero_reads_the_rows_reward(reward_input):
+    """reward_target="next": the latent at row t reads rewards[:, t], the reward that arrives with o_t (Eq. 5)."""
+    changed = _changed_steps(reward_input, t=2, reward_lag=0)
     assert list(changed) == [False, False, True, True, True, True]
 
 
 def test_reward_routing_none_ignores_rewards():
     assert not _changed_steps("none", t=2).any()
+    assert not _changed_steps("none", t=2, reward_lag=0).any()
 
 
 def test_gaussian_kl_matches_torch():
@@ -220,13 +224,14 @@ def _reference_observe(rssm: RSSM, embed, actions, rewards, is_first):
     for t in range(T_):
         k = 1.0 - is_first[:, t : t + 1]
         deter, stoch, prev_r = deter * k, stoch * k, prev_r * k
+        latent_r = prev_r if rssm.reward_lag else rewards[:, t : t + 1] * k
         x = rssm.img_in_stoch(stoch) + rssm.img_in_action(actions[:, t] * k)
         if rssm.reward_input == "gru":
-            x = x + rssm.img_in_reward(symlog(prev_r))
+            x = x + rssm.img_in_reward(symlog(latent_r))
         deter = rssm.gru(th.nn.functional.elu(x), deter)
         y = rssm.post_in_deter(deter) + rssm.post_in_embed(embed[:, t])
         if rssm.reward_input == "posterior":
-            y = y + rssm.post_in_reward(symlog(rewards[:, t : t + 1]))
+            y = y + rssm.post_in_reward(symlog(latent_r))
         mean, _ = rssm.post_out(th.nn.functional.elu(y)).chunk(2, -1)
         stoch = mean
         prev_r = rewards[:, t : t + 1]
@@ -235,12 +240,13 @@ def _reference_observe(rssm: RSSM, embed, actions, rewards, is_first):
     return th.stack(deters, 1), th.stack(means, 1)
 
 
+@pytest.mark.parametrize("reward_lag", [1, 0])
 @pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
-def test_observe_matches_step_by_step_reference(reward_input):
+def test_observe_matches_step_by_step_reference(reward_input, reward_lag):
     """The batched/unbound/skipped-reset filtering computes what the plain per-step loop computes, and its
     gradients reach the embedding of every step."""
     th.manual_seed(0)
-    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input)
+    rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input, reward_lag=reward_lag)
     embed, actions, rewards, is_first = _inputs()
     is_first[1, 3] = 1  # a mid-sequence episode start in one row only
     actions[1, 3] = 0

@@ -1,0 +1,199 @@
+"""The learning ladder: short, seeded learning checks that decide TAD's defaults, each beside SB3's SAC.
+
+Each rung is one env (optionally pinned to one task) and a budget; each variant is a zoo algorithm with
+hyperparameter overrides. A (rung, variant) pair is a grid of :mod:`sb3_tad.harness` jobs (one per seed), so every
+job checkpoints each ``eval_freq`` steps and a rerun of the same command resumes where it stopped. The table
+(``ladder.json`` and ``ladder.md``) is rebuilt from whatever jobs have finished.
+
+==========  ======================================  ==========  ====================================================
+rung        env                                     budget      question
+==========  ======================================  ==========  ====================================================
+R1          TadCheetahSpeed-v0 pinned to a = 0.5    20k         a task whose reward random actions reach
+R2          TadCheetahSpeed-v0 pinned to a = 2.0    50k         exploring into a reward random actions never reach
+R3a         TadHalfCheetahFwdBack-v0, direction +1  40k         plain running from a dense reward
+R3          TadHalfCheetahFwdBack-v0                50k         task visible only through the reward
+==========  ======================================  ==========  ====================================================
+
+(R4, task inference in isolation on the toy distribution, is ``tests/test_tad_learning.py``: ``make test-slow``.)
+
+Usage (one torch thread per job; the run folder belongs outside the work tree)::
+
+    python -m benchmarks.ladder --rungs R3 R3a --variants sac dreamer tad tad_next tad_post_next --seeds 0 \\
+        --out $HOME/tad-runs/ladder --max-workers 2
+    python -m benchmarks.ladder --out $HOME/tad-runs/ladder --table-only --copy-to benchmarks/results/ladder
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_tad.harness import _run_local, make_jobs
+
+
+@dataclass(frozen=True)
+class Rung:
+    env_id: str
+    n_timesteps: int
+    task: Mapping[str, Any] | None = None
+    eval_freq: int = 10_000
+    question: str = ""
+
+
+RUNGS: dict[str, Rung] = {
+    "R1": Rung("TadCheetahSpeed-v0", 20_000, {"a": 0.5, "b": 0.2}, 5_000, "learn a task random actions reach"),
+    "R2": Rung("TadCheetahSpeed-v0", 50_000, {"a": 2.0, "b": 0.2}, 10_000, "explore into an unreached reward"),
+    "R3a": Rung("TadHalfCheetahFwdBack-v0", 40_000, {"direction": 1}, 10_000, "run from a dense reward"),
+    "R3": Rung("TadHalfCheetahFwdBack-v0", 50_000, None, 10_000, "task visible only through the reward"),
+}
+
+_MUJOCO_SIZES = "deter_size=100, stoch_size=30, hidden_size=100"
+_DMC_SIZES = "deter_size=128, stoch_size=32, hidden_size=128"
+
+
+@dataclass(frozen=True)
+class Variant:
+    algo: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    # policy_kwargs entries added to the YAML's sizes (rl_zoo3 reads policy_kwargs as one string)
+    policy_kwargs: str = ""
+    note: str = ""
+
+
+VARIANTS: dict[str, Variant] = {
+    "sac": Variant("sac", note="SB3 SAC, the zoo's settings"),
+    "dreamer": Variant("dreamer", note="no reward input, no task term"),
+    "dreamer_r": Variant("dreamer_r", note="GRU reward input, no task term"),
+    "tad": Variant("tad", note="class defaults"),
+    "tad_next": Variant("tad", {"reward_target": "next"}, note="GRU reads the latest reward, head predicts the next"),
+    "tad_post_next": Variant("tad", {"reward_input": "posterior", "reward_target": "next"}, note="the authors' route"),
+    "tad_none": Variant("tad", {"reward_input": "none"}, note="task term only"),
+    "tad_dreamer_actor": Variant(
+        "tad", {"exploration_noise": 0.3}, "actor_dist='dreamer', actor_layers=4",
+        note="dreamer-pytorch's actor and collection noise",
+    ),
+    "dreamer_dreamer_actor": Variant(
+        "dreamer", {"exploration_noise": 0.3}, "actor_dist='dreamer', actor_layers=4",
+        note="dreamer-pytorch's actor and collection noise",
+    ),
+    "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
+    "tad_noise": Variant("tad", {"exploration_noise": 0.3}, note="collection noise 0.3"),
+}
+
+
+def _hyperparams(rung: Rung, variant: Variant) -> dict[str, Any]:
+    params = dict(variant.params)
+    if variant.policy_kwargs:
+        sizes = _MUJOCO_SIZES if "HalfCheetah" in rung.env_id else _DMC_SIZES
+        params["policy_kwargs"] = f"dict({sizes}, {variant.policy_kwargs})"
+    return params
+
+
+def run(
+    rungs: Sequence[str],
+    variants: Sequence[str],
+    seeds: Sequence[int],
+    out: Path,
+    max_workers: int = 2,
+    eval_episodes: int = 1,
+    final_episodes: int = 3,
+    n_timesteps: int | None = None,
+) -> None:
+    """Run (or resume) every (rung, variant, seed) job, ``max_workers`` at a time, one torch thread each.
+
+    :param n_timesteps: replaces every rung's budget (smoke runs; the table then answers no rung's question)
+    """
+    jobs = []
+    for rung_name in rungs:
+        rung = RUNGS[rung_name]
+        if n_timesteps is not None:
+            rung = Rung(rung.env_id, n_timesteps, rung.task, min(rung.eval_freq, n_timesteps), rung.question)
+        for name in variants:
+            variant = VARIANTS[name]
+            env_kwargs = {"task": dict(rung.task)} if rung.task else {}
+            jobs += make_jobs(
+                [variant.algo], seeds, rung.env_id, rung.n_timesteps, str(out / rung_name / name),
+                {variant.algo: _hyperparams(rung, variant)}, eval_freq=rung.eval_freq, eval_episodes=eval_episodes,
+                final_episodes=final_episodes, env_kwargs=env_kwargs, threads=1,
+            )  # fmt: skip
+    # seed-major across rungs and variants too: a stopped ladder holds comparable first seeds
+    jobs.sort(key=lambda j: j.seed)
+    todo = [j for j in jobs if not j.result_path.is_file()]
+    print(f"{len(jobs)} ladder jobs, {len(jobs) - len(todo)} finished; running {len(todo)} with {max_workers} workers", flush=True)
+    if todo:
+        _run_local(todo, max_workers, 60.0, lambda line: print(line, flush=True))
+
+
+def table(out: Path) -> dict[str, Any]:
+    """Collect every finished job under ``out`` into rows per (rung, variant): final deterministic returns."""
+    rows: dict[str, dict[str, Any]] = {}
+    for result_path in sorted(out.glob("*/*/jobs/*/result.json")):
+        rung, variant = result_path.parts[-5], result_path.parts[-4]
+        result = json.loads(result_path.read_text())
+        final = result["final"]["train"]
+        row = rows.setdefault(f"{rung}/{variant}", {"rung": rung, "variant": variant, "seeds": [], "return": [], "tasks": [], "curves": []})
+        row["seeds"].append(result["job"]["seed"])
+        row["return"].append(final["mean"])
+        row["tasks"].append([t["mean"] for t in final["tasks"]])
+        row["curves"].append([(p["timesteps"], p.get("train")) for p in result["curve"]])
+        row["wall_s"] = row.get("wall_s", 0.0) + result["train_seconds"]
+        row["hyperparams"] = result["job"]["hyperparams"]
+    for row in rows.values():
+        row["mean"], row["std"], row["n"] = float(np.mean(row["return"])), float(np.std(row["return"])), len(row["return"])
+    return {"rungs": {k: vars(v) for k, v in RUNGS.items()}, "rows": rows}
+
+
+def markdown(summary: Mapping[str, Any]) -> str:
+    lines = ["| rung | variant | final return (mean ± std) | n | per seed | per task (seed order) | setting |", "|---|---|---|---|---|---|---|"]
+    for key in sorted(summary["rows"]):
+        row = summary["rows"][key]
+        spread = f"{row['mean']:.1f} ± {row['std']:.1f}" if row["n"] > 1 else f"{row['mean']:.1f}"
+        per_seed = ", ".join(f"s{s}: {r:.1f}" for s, r in zip(row["seeds"], row["return"]))
+        tasks = "; ".join("/".join(f"{x:.0f}" for x in t) for t in row["tasks"])
+        setting = VARIANTS[row["variant"]].note if row["variant"] in VARIANTS else ""
+        lines.append(f"| {row['rung']} | {row['variant']} | {spread} | {row['n']} | {per_seed} | {tasks} | {setting} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(out: Path, copy_to: Path | None = None) -> dict[str, Any]:
+    summary = table(out)
+    for folder in [out] + ([copy_to] if copy_to else []):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "ladder.json").write_text(json.dumps(summary, indent=1))
+        (folder / "ladder.md").write_text(markdown(summary))
+    if copy_to:  # the learning curves of every job, small JSON lines
+        for curve in out.glob("*/*/jobs/*/curve.jsonl"):
+            dest = copy_to / "curves" / curve.parts[-5] / curve.parts[-4] / f"{curve.parts[-2]}.jsonl"
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(curve, dest)
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--rungs", nargs="+", default=list(RUNGS), choices=list(RUNGS))
+    parser.add_argument("--variants", nargs="+", default=["sac", "dreamer", "tad"], choices=list(VARIANTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--out", required=True, type=Path, help="run folder (rerun the same command to resume)")
+    parser.add_argument("--max-workers", type=int, default=2)
+    parser.add_argument("--eval-episodes", type=int, default=1, help="episodes per evaluation along the curve")
+    parser.add_argument("--final-episodes", type=int, default=3, help="episodes per task of the final evaluation")
+    parser.add_argument("--table-only", action="store_true", help="only rebuild the table from finished jobs")
+    parser.add_argument("-n", "--n-timesteps", type=int, default=None, help="replace every rung's budget (smoke runs)")
+    parser.add_argument("--copy-to", type=Path, default=None, help="also write the table and curves here")
+    args = parser.parse_args(argv)
+    if not args.table_only:
+        run(args.rungs, args.variants, args.seeds, args.out, args.max_workers, args.eval_episodes, args.final_episodes, args.n_timesteps)
+    summary = write_table(args.out, args.copy_to)
+    print(markdown(summary))
+
+
+if __name__ == "__main__":
+    main()
