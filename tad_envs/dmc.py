@@ -502,13 +502,21 @@ class _SpeedEnv(DMCEnv):
     """Run at a target speed: reward ``tolerance(speed, (a-b, a+b), margin=b/2, value_at_margin=0, sigmoid="linear")``.
 
     Sparse variants (paper App. E.3): ``width`` sets ``b`` (0.2, 0.15, 0.1 in the paper), and
-    ``reward_every=n`` pays a reward only at agent steps ``n-1, 2n-1, ...`` (0 elsewhere; a
-    sparse rate of (n-1)/n). What is paid: ``sparse_mode="sum"`` (default, what the authors'
-    code does) pays the sum of the dense rewards of the last ``n`` agent steps;
-    ``sparse_mode="same"`` pays the current step's dense reward only (the paper's wording, "the
-    same as Cheetah_speed"). Rewards of a trailing incomplete block are not paid (500 agent steps
-    at repeat 2 are whole blocks for n = 5 and 10). ``info["dense_reward"]`` holds the dense
-    reward of the step when ``reward_every > 1``.
+    ``reward_every=n`` counts *control* steps, as the authors' code does (their ``Cheetah.get_reward``
+    gets the control-step count from their dm_control ``Environment``, which calls it once per
+    control step, inside the action repeat). Control step ``k`` of an episode (0-based) pays only
+    when ``(k + 1) % n == 0`` (0 at every other control step; a sparse rate of (n-1)/n), and an
+    agent step's reward is the sum of what its ``action_repeat`` control steps pay. What a paying
+    control step pays: ``sparse_mode="sum"`` (default, the authors' code) the sum of the dense
+    rewards of the last ``n`` control steps, itself included; ``sparse_mode="same"`` its own dense
+    reward only (the paper's wording, "the same as Cheetah_speed"). So at ``action_repeat=2``,
+    ``n=10`` pays every 5th agent step (agent steps 4, 9, ...) and ``n=5`` pays at agent steps
+    2, 4, 7, 9, 12, ... (the paying control step is the first of the agent step's two in steps
+    2, 7, ..., whose second control step's dense reward goes to the next payment, and the
+    second in steps 4, 9, ...). The count and the running sum
+    restart at every ``reset()``, and the dense rewards after the episode's last paying control
+    step are not paid (none are for n dividing 1000). ``info["dense_reward"]`` holds the agent
+    step's dense reward (the sum over its control steps) when ``reward_every > 1``.
 
     :param split: ``"train"`` or ``"test"``
     :param task: pin ``{"a": speed, "b": half-width}`` (a in [0, 3.5], b in [0.05, 1])
@@ -516,7 +524,7 @@ class _SpeedEnv(DMCEnv):
     :param action_repeat: control steps per agent step (reward summed)
     :param render_mode: ``None`` or ``"rgb_array"``
     :param width: the band half-width ``b`` of every listed task
-    :param reward_every: pay rewards only every n-th agent step (1: dense)
+    :param reward_every: pay rewards only every n-th control step (1: dense)
     :param sparse_mode: ``"sum"`` or ``"same"``, see above
     :param kwargs: ``img_size``, ``render_size``, ``episode_steps`` of :class:`DMCEnv`
     """
@@ -543,8 +551,9 @@ class _SpeedEnv(DMCEnv):
         self._member_spec = _Member(self._DOMAIN, _DOMAIN_TASKS[self._DOMAIN])
         distribution = speed_distribution(self.width, self._DOMAIN)
         super().__init__(distribution, [self._DOMAIN], split, task, obs_type, action_repeat, render_mode, **kwargs)
-        self._agent_steps = 0
+        self._control_steps = 0
         self._accumulated = 0.0
+        self._dense_in_step = 0.0
 
     def _member(self, task: Task) -> _Member:
         return self._member_spec
@@ -558,21 +567,29 @@ class _SpeedEnv(DMCEnv):
         return lambda: float(band(d.speed()))
 
     def _reset_world(self) -> np.ndarray:
-        self._agent_steps = 0
+        self._control_steps = 0
         self._accumulated = 0.0
         return super()._reset_world()
 
+    def _step_world(self, action: np.ndarray) -> tuple[float, bool]:
+        """One control step; with ``reward_every > 1`` returns what this control step pays."""
+        dense, terminated = super()._step_world(action)
+        if self.reward_every == 1:
+            return dense, terminated
+        self._dense_in_step += dense
+        self._accumulated += dense
+        self._control_steps += 1
+        if self._control_steps % self.reward_every != 0:
+            return 0.0, terminated
+        paid = self._accumulated if self.sparse_mode == "sum" else dense
+        self._accumulated = 0.0
+        return paid, terminated
+
     def step(self, action):
+        self._dense_in_step = 0.0
         obs, reward, terminated, truncated, info = super().step(action)
         if self.reward_every > 1:
-            info["dense_reward"] = reward
-            self._accumulated += reward
-            self._agent_steps += 1
-            if self._agent_steps % self.reward_every == 0:
-                reward = self._accumulated if self.sparse_mode == "sum" else reward
-                self._accumulated = 0.0
-            else:
-                reward = 0.0
+            info["dense_reward"] = float(self._dense_in_step)
         return obs, reward, terminated, truncated, info
 
 

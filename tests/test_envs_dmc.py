@@ -461,26 +461,71 @@ def test_cross_embodiment_padding():
 
 
 # -------------------------------------------------------------------------- sparse rewards
-@pytest.mark.parametrize("n, mode", [(5, "sum"), (5, "same"), (10, "sum")])
-def test_sparse_reward_pays_every_n_steps(n, mode):
-    task = {"a": 0.1, "b": 0.3}
-    dense = make("TadCheetahSpeed-v0", task=task)
-    sparse = make("TadCheetahSpeed-v0", task=task, reward_every=n, sparse_mode=mode)
-    dense.reset(seed=2)
-    sparse.reset(seed=2)
-    dense_r, sparse_r = [], []
-    for action in rollout_actions(dense, 3 * n + 2):
-        dense_r.append(dense.step(action)[1])
+def control_step_dense_rewards(task, actions, repeat, seed):
+    """Dense reward of every control step: a dense env at action_repeat=1 runs each action `repeat` times."""
+    env = make("TadCheetahSpeed-v0", task=task, action_repeat=1)
+    env.reset(seed=seed)
+    return np.array([env.step(action)[1] for action in actions for _ in range(repeat)])
+
+
+def sparse_by_hand(dense: np.ndarray, n: int, mode: str, repeat: int) -> np.ndarray:
+    """The agent-step rewards: control step k pays at (k + 1) % n == 0; agent steps sum their control steps."""
+    paid = np.zeros_like(dense)
+    for k in range(len(dense)):
+        if (k + 1) % n == 0:
+            paid[k] = dense[k - n + 1 : k + 1].sum() if mode == "sum" else dense[k]
+    return paid.reshape(-1, repeat).sum(axis=1)
+
+
+@pytest.mark.parametrize(
+    "n, mode, repeat", [(5, "sum", 2), (5, "same", 2), (10, "sum", 2), (10, "same", 2), (4, "sum", 3), (3, "sum", 1)]
+)
+def test_sparse_reward_counts_control_steps(n, mode, repeat):
+    task, seed = {"a": 0.1, "b": 0.3}, 2
+    sparse = make("TadCheetahSpeed-v0", task=task, reward_every=n, sparse_mode=mode, action_repeat=repeat)
+    sparse.reset(seed=seed)
+    actions = rollout_actions(sparse, math.ceil(3 * n / repeat) + 2)
+    dense = control_step_dense_rewards(task, actions, repeat, seed)
+    rewards, infos = [], []
+    for action in actions:
         _, r, _, _, info = sparse.step(action)
-        sparse_r.append(r)
-        assert info["dense_reward"] == dense_r[-1]
-    dense_r, sparse_r = np.array(dense_r), np.array(sparse_r)
-    paid = np.arange(len(sparse_r)) % n == n - 1
-    assert np.all(sparse_r[~paid] == 0)
-    blocks = dense_r[: 3 * n].reshape(3, n)
-    expected = blocks.sum(axis=1) if mode == "sum" else blocks[:, -1]
-    np.testing.assert_allclose(sparse_r[paid], expected, atol=1e-12)
+        rewards.append(r)
+        infos.append(info["dense_reward"])
+    expected = sparse_by_hand(dense, n, mode, repeat)
+    np.testing.assert_allclose(rewards, expected, atol=1e-12)
+    np.testing.assert_allclose(infos, dense.reshape(-1, repeat).sum(axis=1), atol=1e-12)
     assert np.any(expected > 0)
+
+
+def test_sparse_payment_steps_at_repeat_2():
+    # Sparse10 pays every 10 control steps = every 5 agent steps; n=5 is not a multiple of the
+    # repeat, so its payments fall alternately in the first and second control step of an agent step.
+    task = {"a": 0.1, "b": 0.3}
+    for n, first_paying in [(10, [4, 9, 14, 19]), (5, [2, 4, 7, 9, 12, 14])]:
+        env = make("TadCheetahSpeed-v0", task=task, reward_every=n, sparse_mode="same")
+        env.reset(seed=2)
+        actions = rollout_actions(env, first_paying[-1] + 1)
+        dense = control_step_dense_rewards(task, actions, 2, 2)
+        rewards = np.array([env.step(action)[1] for action in actions])
+        paying = [j for j in range(len(actions)) if any((k + 1) % n == 0 for k in (2 * j, 2 * j + 1))]
+        assert paying == first_paying
+        assert np.all(rewards[[j for j in range(len(actions)) if j not in paying]] == 0)
+        if n == 5:  # "same" pays the paying control step's dense reward: the first of step 2's, the second of step 4's
+            assert rewards[2] == pytest.approx(dense[4], abs=1e-12) and rewards[4] == pytest.approx(dense[9], abs=1e-12)
+
+
+def test_sparse_count_restarts_at_reset():
+    task = {"a": 0.1, "b": 0.3}
+    env = make("TadCheetahSpeed-v0", task=task, reward_every=10)
+    env.reset(seed=2)
+    for action in rollout_actions(env, 3):  # 6 control steps: the running sum holds rewards
+        env.step(action)
+    env.reset(seed=2)
+    actions = rollout_actions(env, 5)
+    rewards = [env.step(action)[1] for action in actions]
+    expected = sparse_by_hand(control_step_dense_rewards(task, actions, 2, 2), 10, "sum", 2)
+    np.testing.assert_allclose(rewards, expected, atol=1e-12)
+    assert rewards[4] > 0
 
 
 def test_sparse_registered_ids():
