@@ -654,6 +654,14 @@ class DMCMassEnv(DMCEnv):
     values, as the spec scales masses only; ``scale_inertia=True`` scales them too (same shapes,
     density x m).
 
+    Difference from the authors' code: their ``env.py`` (``run_mass`` / ``walk_mass``) multiplies
+    ``body_mass`` by m and does not call ``mj_setConst``, so ``body_subtreemass`` keeps its nominal
+    values. MuJoCo's ``subtreelinvel`` sensor divides the subtree's momentum (current masses) by
+    ``body_subtreemass``, so there the speed that cheetah run's and walker walk's rewards read
+    (``torso_subtreelinvel``) is m x the torso subtree's true centre-of-mass velocity: at m = 1.6
+    cheetah run pays its full reward from a true speed of 10 / 1.6. Here the speed is the true
+    centre-of-mass velocity at every m, so the reward's targets are the same speeds at every mass.
+
     :param member: a :data:`DMC_MEMBERS` name, e.g. ``"cheetah_run"`` or ``"walker_walk"``
     :param split: ``"train"`` or ``"test"``
     :param task: pin ``{"m": scale}`` with m in [0.5, 2]

@@ -435,6 +435,49 @@ def test_mass_variants_change_masses_and_dynamics(env_id):
     np.testing.assert_allclose(dense.physics.model.body_inertia, dense._domain.nominal_inertia * 1.9)
 
 
+
+def subtree_com_velocity(physics, body: str) -> np.ndarray:
+    """Mass-weighted mean of the COM velocities of ``body`` and its descendants, from the current masses."""
+    model, data = physics.model.ptr, physics.data.ptr
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+
+    def in_subtree(b: int) -> bool:
+        while b != root and b > 0:
+            b = int(model.body_parentid[b])
+        return b == root
+
+    jac, momentum, mass = np.zeros((3, model.nv)), np.zeros(3), 0.0
+    for b in filter(in_subtree, range(model.nbody)):
+        mujoco.mj_jacBodyCom(model, data, jac, None, b)
+        momentum += model.body_mass[b] * (jac @ data.qvel)
+        mass += model.body_mass[b]
+    return momentum / mass
+
+
+@pytest.mark.parametrize("env_id, suite_task", [("TadCheetahRunMass-v0", ("cheetah", "run")), ("TadWalkerWalkMass-v0", ("walker", "walk"))])
+def test_mass_variant_speed_is_the_true_com_velocity(env_id, suite_task):
+    # Ours: the speed the reward reads is the torso subtree's centre-of-mass x velocity at any mass.
+    env = make(env_id, action_repeat=1)
+    for m in (0.6, 1.6):
+        env.reset(seed=0, options={"task_id": (0.6, 1.0, 1.2, 1.6).index(m)})
+        readings, true_vx = [], []
+        for action in rollout_actions(env, 30):
+            env.step(action)
+            readings.append(env._domain.speed())
+            true_vx.append(subtree_com_velocity(env.physics, "torso")[0])
+        assert np.max(np.abs(true_vx)) > 1e-2
+        np.testing.assert_allclose(readings, true_vx, rtol=1e-9, atol=1e-12)
+    # The authors' env.py scales body_mass without mj_setConst: body_subtreemass stays nominal, so the
+    # same sensor reads m x the true velocity (the difference the DMCMassEnv docstring states).
+    theirs = suite.load(*suite_task, task_kwargs={"random": 0})
+    theirs.physics.model.body_mass = 1.6 * theirs.physics.model.body_mass
+    theirs.reset()
+    for action in rollout_actions(env, 30):
+        theirs.step(action[: theirs.action_spec().shape[0]])
+    reading = float(theirs.physics.named.data.sensordata["torso_subtreelinvel"][0])
+    assert reading == pytest.approx(1.6 * subtree_com_velocity(theirs.physics, "torso")[0], rel=1e-9)
+
+
 # ---------------------------------------------------------------- cross-embodiment padding
 def test_cross_embodiment_padding():
     env = make("TadWalkerCheetahHopper-v0", action_repeat=1)
