@@ -6,7 +6,19 @@ Three kinds (the paper's variants):
 
 * ``"ce"`` (TAD-CE): cross-entropy on the training-task index.
 * ``"sc"`` (TAD-SC): supervised contrastive loss (paper Eq. 8, Khosla et al. 2020 SupCon): embeddings
-  of steps from the same task attract, others repel.
+  of steps from the same task attract, others repel. Two forms (``positives=``):
+
+  - ``"pooled"`` (default, ours): all ``B x T`` steps of the batch are pooled; every step is an anchor
+    whose positives are *all* other steps of its task, contrasted against all other steps
+    (SupCon's ``L_out``, averaged over the positives).
+  - ``"per_step"`` (the authors' code, ``main.py``): a separate contrast at each time step ``t``
+    across the ``B`` sequences of the batch; each anchor has *one* positive, the first other
+    sequence (in batch order) of its task at that ``t``, contrasted against the other ``B - 1``
+    sequences at ``t``; the loss is the mean over anchors at each ``t``, then the mean over ``t``.
+    Anchors without a same-task sequence at their ``t`` are left out (the authors' code would
+    take the first other sequence as the positive whatever its task).
+
+  The two agree when ``T = 1`` and every anchor has exactly one positive.
 * ``"param"`` (TAD-Continuous): regression of the task parameter vector (MSE).
 
 Every loss accepts tensors with any leading dims (e.g. ``(B, T, D)``) and flattens them, and an
@@ -20,6 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 TASK_LOSS_KINDS = ("ce", "sc", "param", None)
+SC_POSITIVES = ("pooled", "per_step")
 
 
 def _flatten(values: th.Tensor, name: str, min_dim: int = 2) -> th.Tensor:
@@ -91,24 +104,41 @@ def supervised_contrastive_loss(
     temperature: float = 0.1,
     mask: th.Tensor | None = None,
     max_samples: int | None = None,
+    positives: str = "pooled",
 ) -> th.Tensor:
     """
     TAD-SC: supervised contrastive loss (paper Eq. 8; Khosla et al., 2020, the ``L_out`` form).
 
-    With ``z`` the L2-normalised embeddings, for each anchor ``i`` with positives ``P(i)`` (same task, ``j != i``):
-    ``-1/|P(i)| sum_{p in P(i)} log( exp(z_i.z_p / tau) / sum_{a != i} exp(z_i.z_a / tau) )``, averaged over
-    anchors with at least one positive. Masked-out steps are neither anchors nor contrasted against.
+    With ``z`` the L2-normalised embeddings, for each anchor ``i`` with positives ``P(i)``:
+    ``-1/|P(i)| sum_{p in P(i)} log( exp(z_i.z_p / tau) / sum_{a in A(i)} exp(z_i.z_a / tau) )``.
 
-    :param embeddings: ``(..., D)`` task embeddings (scale is irrelevant: they are normalised)
-    :param task_id: ``(...)`` task labels
+    * ``positives="pooled"``: the steps of all leading dims are pooled; ``A(i)`` is every other step,
+      ``P(i)`` every other step of ``i``'s task; the mean over anchors with at least one positive.
+    * ``positives="per_step"`` (the authors' form): ``embeddings`` is ``(B, T, D)`` (or ``(B, D)``, one
+      time step); at each ``t``, ``A(i)`` is every other sequence ``b != i`` at ``t`` and ``P(i)`` is one
+      sequence, the lowest-index ``b != i`` of ``i``'s task at ``t``; the mean over the anchors of each
+      ``t`` that have a positive, then the mean over the ``t`` that have such an anchor.
+
+    Masked-out steps are neither anchors nor contrasted against.
+
+    :param embeddings: ``(..., D)`` task embeddings (scale is irrelevant: they are normalised);
+        ``(B, T, D)`` or ``(B, D)`` for ``positives="per_step"``
+    :param task_id: ``(...)`` task labels (the leading dims of ``embeddings``)
     :param temperature: ``tau`` > 0; lower sharpens the similarity distribution
     :param mask: ``(...)`` steps to include (nonzero); None includes all
-    :param max_samples: if set and more steps are included, a uniformly random subset of this many steps is
-        used (the cost is quadratic in the number of steps)
+    :param max_samples: ``"pooled"`` only: if set and more steps are included, a uniformly random subset of
+        this many steps is used (the cost is quadratic in the number of steps)
+    :param positives: ``"pooled"`` or ``"per_step"``, see above
     :return: scalar loss; 0 with grad when no anchor has a positive
     """
     if not temperature > 0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
+    if positives not in SC_POSITIVES:
+        raise ValueError(f"unknown positives {positives!r}: expected one of {SC_POSITIVES}")
+    if positives == "per_step":
+        if max_samples is not None:
+            raise ValueError(f"max_samples applies to positives='pooled' only, got max_samples={max_samples} with 'per_step'")
+        return _per_step_supervised_contrastive_loss(embeddings, task_id, temperature, mask)
     if max_samples is not None and max_samples < 2:
         raise ValueError(f"max_samples must be >= 2 (a pair is needed for a positive), got {max_samples}")
     leading = tuple(embeddings.shape[:-1]) if isinstance(embeddings, th.Tensor) else ()
@@ -138,6 +168,46 @@ def supervised_contrastive_loss(
     # masked_fill (not multiplication) so the -inf-free diagonal never meets a 0 * inf.
     mean_log_prob_pos = log_prob.masked_fill(~positives, 0.0).sum(dim=1)[has_positive] / n_positives[has_positive]
     return -mean_log_prob_pos.mean()
+
+
+def _per_step_supervised_contrastive_loss(
+    embeddings: th.Tensor,
+    task_id: th.Tensor,
+    temperature: float,
+    mask: th.Tensor | None,
+) -> th.Tensor:
+    """The ``positives="per_step"`` form of :func:`supervised_contrastive_loss`."""
+    if not isinstance(embeddings, th.Tensor):
+        raise TypeError(f"embeddings must be a torch.Tensor, got {type(embeddings).__name__}")
+    if embeddings.dim() not in (2, 3):
+        raise ValueError(f"positives='per_step' needs embeddings of shape (B, T, D) or (B, D), got {tuple(embeddings.shape)}")
+    leading = tuple(embeddings.shape[:-1])
+    labels = _flatten_labels(task_id, leading, "task_id").reshape(leading).to(embeddings.device)
+    valid = th.ones(leading, dtype=th.bool, device=embeddings.device)
+    if mask is not None:
+        valid = _flatten_mask(mask, leading, embeddings.device).reshape(leading)  # type: ignore[union-attr]
+    if embeddings.dim() == 2:
+        embeddings, labels, valid = embeddings[:, None], labels[:, None], valid[:, None]
+    n = embeddings.shape[0]
+    # Time-major: one (B, B) contrast per time step.
+    z = F.normalize(embeddings, dim=-1).transpose(0, 1)  # (T, B, D)
+    labels, valid = labels.T, valid.T  # (T, B)
+    logits = z @ z.transpose(1, 2) / temperature  # (T, B, B)
+    others = ~th.eye(n, dtype=th.bool, device=z.device)
+    candidates = valid[:, None, :] & others  # a included and a != i
+    # Rows without a candidate are never anchors; fill them with 0 so their logsumexp stays finite.
+    filled = logits.masked_fill(~candidates, -math.inf).masked_fill(~candidates.any(-1, keepdim=True), 0.0)
+    log_prob = logits - th.logsumexp(filled, dim=-1, keepdim=True)
+    same_task = candidates & (labels[:, :, None] == labels[:, None, :])
+    first_positive = same_task & (same_task.long().cumsum(dim=-1) == 1)
+    anchors = valid & same_task.any(dim=-1)  # (T, B)
+    if not bool(anchors.any()):
+        return _zero_with_grad(embeddings)
+    anchor_log_prob = log_prob.masked_fill(~first_positive, 0.0).sum(dim=-1)  # (T, B)
+    n_anchors = anchors.sum(dim=1)  # (T,)
+    steps = n_anchors > 0
+    per_step = -(anchor_log_prob.masked_fill(~anchors, 0.0).sum(dim=1)[steps] / n_anchors[steps])
+    return per_step.mean()
 
 
 def nearest_centroid_accuracy(
@@ -241,6 +311,7 @@ def task_loss(
     mask: th.Tensor | None = None,
     temperature: float = 0.1,
     max_samples: int | None = None,
+    positives: str = "pooled",
 ) -> tuple[th.Tensor, dict[str, float]]:
     """
     The task term of the world-model loss, by kind.
@@ -251,12 +322,15 @@ def task_loss(
     :param task_params: ``(..., P)`` task parameter vectors (needed for "param")
     :param mask: ``(...)`` steps to include (nonzero)
     :param temperature: SupCon temperature ("sc")
-    :param max_samples: SupCon subsample size ("sc")
+    :param max_samples: SupCon subsample size ("sc", ``positives="pooled"``)
+    :param positives: SupCon form ("sc"): ``"pooled"`` or ``"per_step"`` (:func:`supervised_contrastive_loss`)
     :return: scalar loss and metrics ``{"task_loss": ..., "task_accuracy": ...}`` (accuracy for "ce", and
         nearest-centroid accuracy for "sc")
     """
     if kind not in TASK_LOSS_KINDS:
         raise ValueError(f"unknown task loss kind {kind!r}; expected one of {TASK_LOSS_KINDS}")
+    if positives not in SC_POSITIVES:
+        raise ValueError(f"unknown SupCon positives {positives!r}: expected one of {SC_POSITIVES}")
     if kind is None:
         device = head_output.device if isinstance(head_output, th.Tensor) else None
         return th.zeros((), device=device), {}
@@ -268,7 +342,7 @@ def task_loss(
         loss, accuracy = cross_entropy_task_loss(head_output, task_id, mask)  # type: ignore[arg-type]
         return loss, {"task_loss": float(loss.detach()), "task_accuracy": float(accuracy)}
     if kind == "sc":
-        loss = supervised_contrastive_loss(head_output, task_id, temperature, mask, max_samples)  # type: ignore[arg-type]
+        loss = supervised_contrastive_loss(head_output, task_id, temperature, mask, max_samples, positives)  # type: ignore[arg-type]
         accuracy = nearest_centroid_accuracy(head_output, task_id, mask)  # type: ignore[arg-type]
         return loss, {"task_loss": float(loss.detach()), "task_accuracy": float(accuracy)}
     if task_params is None:

@@ -6,6 +6,7 @@ import torch as th
 from torch import nn
 
 from sb3_tad.task_losses import (
+    SC_POSITIVES,
     TASK_LOSS_KINDS,
     TaskHead,
     cross_entropy_task_loss,
@@ -192,6 +193,107 @@ def test_supcon_training_separates_tasks():
     assert losses[-1] < 0.7 * losses[0]
 
 
+
+def per_step_by_hand(emb, labels, tau, mask=None):
+    """The authors' per-time-step form with loops: emb (B, T, D), labels (B, T); one positive per anchor."""
+    emb, labels = np.asarray(emb, dtype=float), np.asarray(labels)
+    n, steps = labels.shape
+    mask = np.ones((n, steps), bool) if mask is None else np.asarray(mask, bool)
+    step_losses = []
+    for t in range(steps):
+        z = [e / np.linalg.norm(e) for e in emb[:, t]]
+        included = [b for b in range(n) if mask[b, t]]
+        per_anchor = []
+        for i in included:
+            same = [p for p in included if p != i and labels[p, t] == labels[i, t]]
+            if not same:
+                continue
+            denominator = sum(math.exp(float(z[i] @ z[a]) / tau) for a in included if a != i)
+            per_anchor.append(-math.log(math.exp(float(z[i] @ z[same[0]]) / tau) / denominator))
+        if per_anchor:
+            step_losses.append(sum(per_anchor) / len(per_anchor))
+    return sum(step_losses) / len(step_losses)
+
+
+# B=3 sequences, T=2 steps, D=2; at tau=1 the similarities are 0 or 1. Labels: all task 0 at t=0;
+# sequence 2 is the only one of task 1 at t=1.
+PER_STEP_EMB = np.array([[[1.0, 0.0], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]], [[0.0, 1.0], [0.0, 1.0]]])
+PER_STEP_LABELS = np.array([[0, 0], [0, 0], [0, 1]])
+
+
+def test_supcon_per_step_matches_hand_value():
+    e = math.e
+    # t=0: anchors 0, 1 (positive: the other of the two, similarity 1; the denominator has
+    # 1 and 0) give log(1 + 1/e); anchor 2's positive is sequence 0 (similarity 0, denominator two
+    # zeros): log 2. t=1: anchors 0, 1 as at t=0; sequence 2 has no positive and is not an anchor.
+    # The loss is the mean over t of the mean over that t's anchors.
+    expected = ((2 * math.log(1 + 1 / e) + math.log(2)) / 3 + math.log(1 + 1 / e)) / 2
+    labels = PER_STEP_LABELS
+    emb = tensor(PER_STEP_EMB, grad=True)
+    loss = supervised_contrastive_loss(emb, th.tensor(labels), temperature=1.0, positives="per_step")
+    assert loss.item() == pytest.approx(expected, rel=1e-6)
+    assert expected == pytest.approx(per_step_by_hand(PER_STEP_EMB, labels, 1.0), rel=1e-12)
+    loss.backward()
+    assert th.isfinite(emb.grad).all() and emb.grad.abs().sum() > 0
+    # Pooling all six steps with every same-task step as a positive is a different loss.
+    pooled = supervised_contrastive_loss(tensor(PER_STEP_EMB), th.tensor(labels), temperature=1.0)
+    assert pooled.item() != pytest.approx(expected, rel=1e-3)
+
+
+@pytest.mark.parametrize("tau", [0.1, 0.5])
+def test_supcon_per_step_matches_loops_with_mask(tau):
+    # Several positives per anchor (only the first counts), an anchor without a positive, masked steps.
+    gen = th.Generator().manual_seed(3)
+    emb = th.randn(6, 4, 3, generator=gen)
+    labels = th.tensor([0, 0, 1, 0, 1, 2]).repeat(4, 1).T.contiguous()
+    mask = th.rand(6, 4, generator=gen) > 0.25
+    mask[:, 0] = True
+    mask[:, 2] = False  # a time step with nothing included is left out of the mean
+    loss = supervised_contrastive_loss(emb, labels, tau, mask=mask, positives="per_step")
+    assert loss.item() == pytest.approx(per_step_by_hand(emb.numpy(), labels.numpy(), tau, mask.numpy()), rel=1e-5)
+    # Steps at other times do not enter a time step's contrast.
+    only_t0 = supervised_contrastive_loss(emb[:, :1], labels[:, :1], tau, mask=mask[:, :1], positives="per_step")
+    assert only_t0.item() == pytest.approx(per_step_by_hand(emb[:, :1].numpy(), labels[:, :1].numpy(), tau, mask[:, :1].numpy()), rel=1e-5)
+
+
+def test_supcon_forms_agree_at_one_step_with_one_positive_each():
+    gen = th.Generator().manual_seed(1)
+    emb = th.randn(6, 1, 5, generator=gen)
+    labels = th.tensor([[0], [0], [1], [1], [2], [2]])
+    for tau in (0.1, 1.0):
+        pooled = supervised_contrastive_loss(emb, labels, tau)
+        per_step = supervised_contrastive_loss(emb, labels, tau, positives="per_step")
+        assert per_step.item() == pytest.approx(pooled.item(), rel=1e-6)
+        # (B, D) is one time step.
+        flat = supervised_contrastive_loss(emb[:, 0], labels[:, 0], tau, positives="per_step")
+        assert flat.item() == pytest.approx(per_step.item(), rel=1e-6)
+    assert SC_POSITIVES == ("pooled", "per_step")
+
+
+def test_supcon_per_step_stable_and_empty():
+    emb = tensor(PER_STEP_EMB * 1e3, grad=True)
+    loss = supervised_contrastive_loss(emb, th.zeros(3, 2, dtype=th.long), temperature=1e-3, positives="per_step")
+    loss.backward()
+    assert th.isfinite(loss) and th.isfinite(emb.grad).all()
+    lonely = th.randn(3, 2, 4, requires_grad=True)
+    loss = supervised_contrastive_loss(lonely, th.tensor([[0, 0], [1, 1], [2, 2]]), positives="per_step")
+    loss.backward()
+    assert loss.item() == 0.0 and th.all(lonely.grad == 0)
+
+
+def test_supcon_positives_errors():
+    with pytest.raises(ValueError, match="unknown positives 'all'"):
+        supervised_contrastive_loss(th.randn(4, 2), th.tensor(LABELS), positives="all")
+    with pytest.raises(ValueError, match=r"\(B, T, D\) or \(B, D\)"):
+        supervised_contrastive_loss(th.randn(2, 2, 2, 2), th.zeros(2, 2, 2, dtype=th.long), positives="per_step")
+    with pytest.raises(ValueError, match="max_samples"):
+        supervised_contrastive_loss(th.randn(4, 2), th.tensor(LABELS), max_samples=8, positives="per_step")
+    with pytest.raises(ValueError, match="leading dims"):
+        supervised_contrastive_loss(th.randn(4, 3, 2), th.zeros(4, dtype=th.long), positives="per_step")
+    with pytest.raises(ValueError, match="SupCon positives"):
+        task_loss("sc", th.randn(4, 2), th.tensor(LABELS), positives="per-step")
+
+
 def test_task_parameter_loss_matches_hand_value():
     pred = np.array([[1.0, 2.0], [0.0, -1.0], [3.0, 3.0]])
     target = np.array([[0.5, 2.0], [1.0, 1.0], [3.0, 0.0]])
@@ -236,6 +338,9 @@ def test_task_loss_dispatch():
     loss, metrics = task_loss("sc", emb, ids, mask=mask, temperature=0.2)
     assert loss.item() == pytest.approx(supervised_contrastive_loss(emb, ids, 0.2, mask).item())
     assert set(metrics) == {"task_loss", "task_accuracy"}
+    loss, _ = task_loss("sc", emb, ids, mask=mask, temperature=0.2, positives="per_step")
+    assert loss.item() == pytest.approx(supervised_contrastive_loss(emb, ids, 0.2, mask, positives="per_step").item())
+    assert loss.item() != pytest.approx(supervised_contrastive_loss(emb, ids, 0.2, mask).item(), rel=1e-4)
     pred = th.randn(4, 5, 2)
     loss, metrics = task_loss("param", pred, ids, params, mask)
     assert loss.item() == pytest.approx(task_parameter_loss(pred, params, mask).item())
