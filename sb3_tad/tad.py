@@ -47,7 +47,7 @@ from sb3_tad.buffers import TaskSequenceReplayBuffer
 from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.imagination import lambda_return
 from sb3_tad.policies import TADPolicy
-from sb3_tad.task_losses import TASK_LOSS_KINDS, task_loss
+from sb3_tad.task_losses import SC_POSITIVES, TASK_LOSS_KINDS, task_loss
 from sb3_tad.world_model import REWARD_INPUTS, observation_layout, run_mlp, symexp, symlog
 from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is_reward_informed
 
@@ -86,6 +86,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
     :param task_loss: task term kind: ``"ce"``, ``"sc"``, ``"param"`` or ``None``
     :param task_loss_weight: weight of the task term in the world-model loss
     :param sc_temperature: temperature of the supervised contrastive loss (0.1 in the paper)
+    :param sc_positives: supervised contrastive form: ``"pooled"`` (all B x T steps, every same-task step a
+        positive) or ``"per_step"`` (the authors': per time step across the batch, one positive per anchor)
     :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"``
     :param free_nats: free nats of each KL part (per step)
     :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing; 0.5 = plain KL)
@@ -143,6 +145,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         task_loss: str | None = "ce",
         task_loss_weight: float = 1.0,
         sc_temperature: float = 0.1,
+        sc_positives: str = "pooled",
         reward_input: str = "gru",
         free_nats: float = 1.0,
         kl_balance: float = 0.8,
@@ -175,6 +178,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             policy = self._get_policy_from_name(policy)
         if task_loss not in TASK_LOSS_KINDS:
             raise ValueError(f"task_loss must be one of {TASK_LOSS_KINDS}, got {task_loss!r}")
+        if sc_positives not in SC_POSITIVES:
+            raise ValueError(f"sc_positives must be one of {SC_POSITIVES}, got {sc_positives!r}")
         if reward_input not in REWARD_INPUTS:
             raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
         for name, value in (("seq_len", seq_len), ("batch_size", batch_size), ("imagination_horizon", imagination_horizon), ("imagination_batch", imagination_batch)):
@@ -211,6 +216,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.task_loss = task_loss
         self.task_loss_weight = task_loss_weight
         self.sc_temperature = sc_temperature
+        self.sc_positives = sc_positives
         self.reward_input = reward_input
         self.free_nats = free_nats
         self.kl_balance = kl_balance
@@ -460,7 +466,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         if self.task_loss is not None:
             assert wm.task_head is not None
             t_loss, t_metrics = task_loss(
-                self.task_loss, wm.task_head(feat), data.task_id, data.task_params, temperature=self.sc_temperature
+                self.task_loss, wm.task_head(feat), data.task_id, data.task_params, temperature=self.sc_temperature,
+                positives=self.sc_positives,
             )
             terms["task"] = t_loss
             total = total + self.task_loss_weight * t_loss

@@ -255,6 +255,33 @@ def test_bad_flags():
         TAD("MultiInputPolicy", ToySpeedEnv(), reward_input="decoder")
     with pytest.raises(ValueError, match="seq_len"):
         TAD("MultiInputPolicy", ToySpeedEnv(), seq_len=0)
+    with pytest.raises(ValueError, match="sc_positives must be one of .*'per-step'"):
+        TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="sc", sc_positives="per-step")
+
+
+@pytest.mark.parametrize("positives", ["pooled", "per_step"])
+def test_sc_positives_picks_the_supcon_form(positives, monkeypatch, tmp_path):
+    import sb3_tad.tad as tad_module
+    from sb3_tad.task_losses import supervised_contrastive_loss
+
+    real, seen = tad_module.task_loss, []
+
+    def spy(kind, head_output, task_id=None, *args, **kwargs):
+        loss, metrics = real(kind, head_output, task_id, *args, **kwargs)
+        with th.no_grad():
+            forms = {p: supervised_contrastive_loss(head_output, task_id, 0.1, positives=p).item() for p in ("pooled", "per_step")}
+        seen.append((loss.item(), forms))
+        return loss, metrics
+
+    monkeypatch.setattr(tad_module, "task_loss", spy)
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="sc", sc_positives=positives, seed=0, **TINY)
+    model.learn(100)
+    assert seen
+    other = "pooled" if positives == "per_step" else "per_step"
+    for loss, forms in seen:
+        assert loss == pytest.approx(forms[positives], rel=1e-5) and loss != pytest.approx(forms[other], rel=1e-5)
+    model.save(tmp_path / "m.zip")
+    assert TAD.load(tmp_path / "m.zip").sc_positives == positives
 
 
 @pytest.mark.pixels
