@@ -118,7 +118,9 @@ def test_actor_saturation_reads_the_actor_means(tmp_path: Path) -> None:
     assert actor_saturation.actor_saturation(model, "TadPendulumAngle-v0")["median_abs_mean"] == 0.0
 
 
-def test_reward_shortcut_measures_the_fed_reward(tmp_path: Path) -> None:
+def test_reward_shortcut_action_sensitivity_tells_a_blind_model(tmp_path: Path) -> None:
+    """The action-sensitivity measure is zero exactly when no action can change an imagined reward (the action's
+    input weights zeroed), and positive otherwise; the one-step probe reads the GRU's reward input."""
     from benchmarks import reward_shortcut
     from toy_envs import ToySpeedEnv
 
@@ -131,16 +133,16 @@ def test_reward_shortcut_measures_the_fed_reward(tmp_path: Path) -> None:
     model.save(tmp_path / "model")
     out = reward_shortcut.main([str(tmp_path / "model.zip"), "--replay", str(tmp_path / "replay.pkl"), "--sequences", "8"])
     assert out["reward_input"] == "gru" and out["sequences"] == 8
-    assert set(out["filtering"]) == {"target_variance", "mse_true_input", "mse_prior_latent", "mse_zeroed_input", "mse_shuffled_input"}
-    assert all(v >= 0 for v in out["filtering"].values())
+    sens = out["action_sensitivity"]
+    assert sens["rewarded"]["rows"] > 0 and sens["rewarded"]["grad_abs"] > 0
     step = out["imagined_step"]["rewarded"]
-    assert step["rows"] > 0 and step["fed_zero"] != step["fed_max"]  # the trained GRU reads its reward input
-    # Without the reward's input weights the fed reward cannot matter: all three predictions coincide.
-    model.policy.world_model.rssm.img_in_reward.weight.data.zero_()
-    step = reward_shortcut.reward_shortcut(model, n_sequences=8)["imagined_step"]["rewarded"]
-    assert step["fed_zero"] == step["fed_true"] == step["fed_max"]
-    # A reward-blind model is measured on filtering only.
+    assert step["fed_zero"] != step["fed_max"]
+    model.policy.world_model.rssm.img_in_action.weight.data.zero_()  # actions no longer reach the dynamics
+    blind = reward_shortcut.reward_shortcut(model, n_sequences=8)["action_sensitivity"]
+    assert blind["rewarded"]["grad_abs"] == 0.0
+    # the zeroed-input filtering error of a reward-blind model equals the true-input one; it is still measured
     dreamer = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **tiny)
     dreamer.learn(80)
     out = reward_shortcut.reward_shortcut(dreamer, n_sequences=8)
-    assert "imagined_step" not in out and out["filtering"]["mse_true_input"] == out["filtering"]["mse_zeroed_input"]
+    assert out["filtering"]["mse_true_input"] == out["filtering"]["mse_zeroed_input"]
+    assert "rewarded" not in out["imagined_step"] and out["action_sensitivity"]["rewarded"]["grad_abs"] > 0
