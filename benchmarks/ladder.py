@@ -85,6 +85,10 @@ VARIANTS: dict[str, Variant] = {
     ),
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
     "tad_noise": Variant("tad", {"exploration_noise": 0.3}, note="collection noise 0.3"),
+    "tad_authors_loss": Variant(
+        "tad", {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5, "task_loss_weight": 0.25},
+        note="the authors' loss balance: plain KL, 3 free nats, task weight 0.5 on their scale",
+    ),
 }
 
 

@@ -94,8 +94,12 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         paper's Eq. 5 indexing; the head predicts the next one, the authors' code); see :mod:`sb3_tad.world_model`
     :param free_nats: floor, per step, of the KL term that regularises the posterior (the prior's term is not
         floored; see :meth:`sb3_tad.world_model.WorldModel.loss`)
-    :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing; 0.5 = plain KL)
+    :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing, ``kl_form="balanced"``)
     :param kl_scale: KL weight
+    :param kl_form: ``"balanced"`` (above) or ``"plain"``: ``max(KL, free_nats)`` into prior and posterior alike,
+        dreamer-pytorch's and the authors' form (they use 3 free nats, unit reconstruction and reward weights and a
+        task weight of 0.1-0.5: with this class's 0.5-weighted reconstruction and reward terms, ``kl_scale=0.5`` and
+        half their task weight give the same balance)
     :param actor_lr: actor learning rate
     :param critic_lr: critic learning rate
     :param actor_entropy: entropy bonus weight (returns are normalised, so this is scale-free), or ``"auto"`` /
@@ -155,6 +159,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         free_nats: float = 1.0,
         kl_balance: float = 0.8,
         kl_scale: float = 1.0,
+        kl_form: str = "balanced",
         actor_lr: float = 2e-4,
         critic_lr: float = 3e-4,
         actor_entropy: float | str = 3e-4,
@@ -229,6 +234,9 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.free_nats = free_nats
         self.kl_balance = kl_balance
         self.kl_scale = kl_scale
+        if kl_form not in ("balanced", "plain"):
+            raise ValueError(f"kl_form must be 'balanced' or 'plain', got {kl_form!r}")
+        self.kl_form = kl_form
         self.actor_lr = actor_lr
         self.critic_lr = critic_lr
         self.actor_entropy = actor_entropy
@@ -468,6 +476,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             free_nats=self.free_nats,
             kl_balance=self.kl_balance,
             kl_scale=self.kl_scale,
+            kl_form=self.kl_form,
         )
         feat = wm.features(out.states.deter, out.states.stoch)
         terms = dict(out.terms)

@@ -634,13 +634,16 @@ class WorldModel(nn.Module):
         free_nats: float = 1.0,
         kl_balance: float = 0.8,
         kl_scale: float = 1.0,
+        kl_form: str = "balanced",
         reward_scale: float = 1.0,
         continue_scale: float = 1.0,
     ) -> WorldModelLosses:
         """Reconstruction + reward + continue + balanced KL with free nats (the task term is added by the caller).
 
-        KL balancing (DreamerV2/V3): ``kl_balance`` of the KL trains the prior towards the (stopped) posterior,
-        the rest regularises the posterior and is clipped below at ``free_nats`` per step (free nats).
+        ``kl_form="balanced"`` (DreamerV2/V3): ``kl_balance`` of the KL trains the prior towards the (stopped)
+        posterior, the rest regularises the posterior and is clipped below at ``free_nats`` per step.
+        ``kl_form="plain"`` (dreamer-pytorch, the authors' code): ``max(KL(q || p), free_nats)`` per step, with
+        gradients into both (``kl_balance`` unused); no gradient at all below ``free_nats``.
         The reward term is masked where the head has no target (see :meth:`reward_targets`).
         """
         B, T = rewards.shape
@@ -662,7 +665,12 @@ class WorldModel(nn.Module):
         # Free nats only on the posterior's regulariser: clamping the prior's term too would stop training the
         # prior whenever the posterior holds under `free_nats` of information (small state vectors), leaving
         # imagination to sample an untrained prior.
-        kl_loss = kl_balance * kl_prior.mean() + (1 - kl_balance) * kl_post.clamp(min=free_nats).mean()
+        if kl_form == "plain":
+            kl_loss = gaussian_kl(pm, ps, qm, qs).clamp(min=free_nats).mean()
+        elif kl_form == "balanced":
+            kl_loss = kl_balance * kl_prior.mean() + (1 - kl_balance) * kl_post.clamp(min=free_nats).mean()
+        else:
+            raise ValueError(f"kl_form must be 'balanced' or 'plain', got {kl_form!r}")
 
         total = recon + reward_scale * reward_loss + continue_scale * cont_loss + kl_scale * kl_loss
         terms = {"recon": recon, "reward": reward_loss, "continue": cont_loss, "kl": kl_loss}

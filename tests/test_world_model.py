@@ -155,6 +155,31 @@ def test_world_model_loss_terms_and_backward():
     assert wm.encoder.mlp[0].weight.grad is not None and wm.reward_head[0].weight.grad is not None
 
 
+def test_kl_forms_hand_computed():
+    """balanced: 0.8 KL(sg q || p) + 0.2 max(KL(q || sg p), free); plain: max(KL(q || p), free), zero gradient below."""
+    th.manual_seed(0)
+    wm = WorldModel(_vector_space(), A, deter_size=8, stoch_size=4, hidden_size=16)
+    obs = {"obs": th.randn(B, T, 4), "prev_reward": th.randn(B, T, 1)}
+    _, actions, rewards, is_first = _inputs()
+    th.manual_seed(1)
+    out = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), free_nats=0.5, kl_form="plain")
+    st = out.states
+    kl = gaussian_kl(st.post_mean, st.post_std, st.prior_mean, st.prior_std)
+    th.testing.assert_close(out.terms["kl"], kl.clamp(min=0.5).mean())
+    th.manual_seed(1)
+    bal = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), free_nats=0.5, kl_balance=0.8)
+    kl_b = gaussian_kl(bal.states.post_mean, bal.states.post_std, bal.states.prior_mean, bal.states.prior_std)
+    th.testing.assert_close(bal.terms["kl"], 0.8 * kl_b.mean() + 0.2 * kl_b.clamp(min=0.5).mean())
+    # plain: far above the KL, no gradient reaches the prior; balanced: the prior's share still trains it
+    for form, expect_grad in (("plain", False), ("balanced", True)):
+        wm.zero_grad()
+        wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), free_nats=1e6, kl_form=form).terms["kl"].backward()
+        grad = wm.rssm.prior_net[0].weight.grad
+        assert (grad is not None and float(grad.abs().sum()) > 0) == expect_grad, form
+    with pytest.raises(ValueError, match="kl_form"):
+        wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), kl_form="other")
+
+
 def test_pixel_world_model_shapes():
     space = spaces.Dict(
         {"obs": spaces.Box(0, 255, (3, 64, 64), np.uint8), "prev_reward": spaces.Box(-np.inf, np.inf, (1,), np.float32)}
