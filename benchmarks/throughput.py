@@ -114,70 +114,29 @@ def update_configs(tiny: bool = False) -> dict[str, dict[str, Any]]:
 
 # ----------------------------------------------------------------------------- instrumentation
 class UpdateProbe:
-    """Time stamps (and running FLOP totals) inside ``TAD.train`` from wrapped component methods.
+    """Time stamps (and running FLOP totals) inside ``TAD.train``, from the marks of ``TAD.update_probe``.
 
-    One update runs ``_train_world_model`` then ``_train_behavior``; inside the latter the critic's forward happens
-    during the loss computation, then ``actor_optimizer.zero_grad`` starts the actor's backward/step and
-    ``critic_optimizer.zero_grad`` the critic's. So per update:
-    ``actor = (critic zero_grad - behaviour start) - critic forward`` and
-    ``critic = critic forward + (behaviour end - critic zero_grad)``.
+    An update marks ``"world_model"`` (its model step starts), ``"actor"`` (imagination and the actor's step),
+    ``"critic"`` (the critic's loss and step, the target critic) and ``"end"``.
     """
 
     def __init__(self, model: TAD) -> None:
         self.model = model
         self.flops: Callable[[], int] = lambda: 0
         self.marks: dict[str, tuple[float, int]] = {}
-        self.critic_fwd_s = 0.0
-        self.critic_fwd_flops = 0
-        policy = model.policy
-        self._wrap_method(model, "_train_world_model", "wm")
-        self._wrap_method(model, "_train_behavior", "behavior")
-        self._wrap_zero_grad(policy.actor_optimizer, "actor_zero_grad")
-        self._wrap_zero_grad(policy.critic_optimizer, "critic_zero_grad")
-        critic = policy.critic
-        original_forward = critic.forward
-
-        def critic_forward(*args: Any, **kwargs: Any) -> Any:
-            t0, f0 = time.perf_counter(), self.flops()
-            out = original_forward(*args, **kwargs)
-            self.critic_fwd_s += time.perf_counter() - t0
-            self.critic_fwd_flops += self.flops() - f0
-            return out
-
-        critic.forward = critic_forward  # instance attribute: nn.Module.__call__ finds it first
+        model.update_probe = self._mark
 
     def _mark(self, name: str) -> None:
         self.marks[name] = (time.perf_counter(), self.flops())
 
-    def _wrap_method(self, obj: Any, name: str, label: str) -> None:
-        original = getattr(obj, name)
-
-        def wrapped(*args: Any, **kwargs: Any) -> Any:
-            self._mark(f"{label}_start")
-            out = original(*args, **kwargs)
-            self._mark(f"{label}_end")
-            return out
-
-        setattr(obj, name, wrapped)
-
-    def _wrap_zero_grad(self, optimizer: th.optim.Optimizer, label: str) -> None:
-        original = optimizer.zero_grad
-
-        def wrapped(*args: Any, **kwargs: Any) -> Any:
-            self._mark(label)
-            return original(*args, **kwargs)
-
-        optimizer.zero_grad = wrapped  # type: ignore[method-assign]
-
     def run(self, batch_size: int) -> dict[str, float]:
         """One update; returns seconds (and FLOPs, when a counter is attached) of each part."""
         self.marks.clear()
-        self.critic_fwd_s, self.critic_fwd_flops = 0.0, 0
         t0, f0 = time.perf_counter(), self.flops()
         self.model.train(gradient_steps=1, batch_size=batch_size)
         t1, f1 = time.perf_counter(), self.flops()
         m = self.marks
-        missing = {"wm_start", "wm_end", "behavior_start", "behavior_end", "actor_zero_grad", "critic_zero_grad"} - set(m)
+        missing = {"world_model", "actor", "critic", "end"} - set(m)
         if missing:
             raise RuntimeError(f"TAD.train did not run the expected components (missing marks {sorted(missing)})")
 
@@ -187,10 +146,7 @@ class UpdateProbe:
         out = {}
         for k, unit in ((0, "s"), (1, "flops")):
             total = (t1 - t0) if k == 0 else (f1 - f0)
-            fwd = self.critic_fwd_s if k == 0 else self.critic_fwd_flops
-            wm = span("wm_start", "wm_end", k)
-            actor = span("behavior_start", "critic_zero_grad", k) - fwd
-            critic = fwd + span("critic_zero_grad", "behavior_end", k)
+            wm, actor, critic = span("world_model", "actor", k), span("actor", "critic", k), span("critic", "end", k)
             out[f"total_{unit}"] = total
             out[f"world_model_{unit}"] = wm
             out[f"actor_{unit}"] = actor
@@ -343,10 +299,8 @@ def bench_update(name: str, cfg: dict[str, Any], warmup: int, reps: int, fill_st
     median_s = stats("total_s")["median"]
     flops = int(flop_run["total_flops"])
     achieved = flops / median_s / 1e9
-    n_params = {
-        part: int(sum(p.numel() for p in getattr(model.policy, part).parameters()))
-        for part in ("world_model", "actor", "critic")
-    }
+    parts = {"world_model": model.policy.world_model, "actor": model.policy.behavior.actor, "critic": model.policy.behavior.critic}
+    n_params = {part: int(sum(p.numel() for p in module.parameters())) for part, module in parts.items()}
     result = {
         "config": {k: v for k, v in cfg.items()},
         "env_id": MAIN_ENV,

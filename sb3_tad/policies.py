@@ -23,105 +23,12 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space, maybe_transpose
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import is_vectorized_box_observation, is_vectorized_observation
-from torch import nn
-from torch.nn import functional as F
 
-from sb3_tad.imagination import ReturnNormalizer
+from sb3_tad.behavior import ACTOR_DISTS, Actor, Behavior
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, REWARD_TARGETS, WorldModel, elu, mlp, run_mlp, symlog
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, REWARD_TARGETS, WorldModel
 
 RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-
-
-ACTOR_DISTS = ("tanh_normal", "dreamer", "bounded_normal")
-_SOFTPLUS_INV_5 = float(np.log(np.expm1(5.0)))  # softplus^-1(5): dreamer-pytorch's initial std before the tanh
-
-
-class Actor(nn.Module):
-    """Diagonal Gaussian policy on the latent features, with actions in ``[-1, 1]``.
-
-    ``dist`` picks the parametrisation:
-
-    * ``"tanh_normal"``: ``tanh(u)``, ``u ~ N(m, s)``, unbounded mean ``m``, ``s = 0.1 + 0.9 sigmoid(raw + 2)``;
-    * ``"dreamer"`` (dreamer-pytorch, the authors' actor): ``tanh(u)``, ``u ~ N(5 tanh(m / 5),
-      softplus(raw + softplus^-1(5)) + 1e-4)``; the bounded mean keeps ``tanh`` from saturating for good;
-    * ``"bounded_normal"`` (DreamerV3): ``a ~ N(tanh(m), s)`` with ``s`` in ``[0.1, 1]`` as above, clipped to
-      ``[-1, 1]`` with a straight-through gradient; the log-probability is the Normal's, of the unclipped sample.
-
-    :param feat_dim: latent feature size
-    :param action_dim: action size
-    :param hidden: MLP width
-    :param n_layers: hidden layers
-    :param min_std: std floor; ``max_std`` the ceiling (``"tanh_normal"`` and ``"bounded_normal"``)
-    :param dist: one of :data:`ACTOR_DISTS`
-    """
-
-    def __init__(
-        self,
-        feat_dim: int,
-        action_dim: int,
-        hidden: int,
-        n_layers: int = 2,
-        min_std: float = 0.1,
-        max_std: float = 1.0,
-        dist: str = "tanh_normal",
-    ) -> None:
-        super().__init__()
-        if dist not in ACTOR_DISTS:
-            raise ValueError(f"actor dist must be one of {ACTOR_DISTS}, got {dist!r}")
-        self.net = mlp(feat_dim, 2 * action_dim, hidden, n_layers)
-        self.min_std, self.max_std = min_std, max_std
-        self.dist = dist
-
-    def _mean(self, raw_mean: th.Tensor) -> th.Tensor:
-        if self.dist == "dreamer":
-            return 5.0 * th.tanh(raw_mean / 5.0)
-        if self.dist == "bounded_normal":
-            return th.tanh(raw_mean)
-        return raw_mean
-
-    def _stats(self, feat: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        raw_mean, raw = run_mlp(self.net, feat).chunk(2, -1)
-        if self.dist == "dreamer":
-            std = F.softplus(raw + _SOFTPLUS_INV_5) + 1e-4
-        else:
-            std = self.min_std + (self.max_std - self.min_std) * th.sigmoid(raw + 2.0)
-        return self._mean(raw_mean), std
-
-    def _squash(self, pre: th.Tensor) -> th.Tensor:
-        if self.dist == "bounded_normal":
-            return pre + (th.clamp(pre, -1.0, 1.0) - pre).detach()  # clipped, straight-through gradient
-        return th.tanh(pre)
-
-    def mode(self, feat: th.Tensor) -> th.Tensor:
-        """The deterministic action: the squashed mean (the mean itself for ``"bounded_normal"``)."""
-        mean = self._mean(run_mlp(self.net, feat)[..., : self.net[-1].out_features // 2])
-        return mean if self.dist == "bounded_normal" else th.tanh(mean)
-
-    def act(self, feat: th.Tensor, deterministic: bool = False) -> th.Tensor:
-        """The action alone, as :meth:`forward` draws it, without the log-probability (acting needs none)."""
-        if deterministic:  # the mode needs neither the std nor noise
-            return self.mode(feat)
-        mean, std = self._stats(feat)
-        return self._squash(mean + std * th.randn_like(mean))
-
-    def forward(self, feat: th.Tensor, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor]:
-        """Reparameterised action in ``[-1, 1]`` and its log-probability, shape ``(..., A)`` and ``(...)``.
-
-        The log-probability is that of the action for the tanh forms (change-of-variables corrected) and that of
-        the unclipped sample for ``"bounded_normal"``; its negative is a one-sample entropy estimate.
-        """
-        if deterministic:
-            action = self.mode(feat)
-            return action, th.zeros(action.shape[:-1], device=action.device)
-        mean, std = self._stats(feat)
-        eps = th.randn_like(mean)
-        pre = mean + std * eps
-        log_prob = (-0.5 * eps**2 - th.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
-        if self.dist != "bounded_normal":
-            # log|d tanh(u)/du| = 2 (log 2 - u - softplus(-2u)), numerically stable at saturation
-            log_prob = log_prob - (2.0 * (np.log(2.0) - pre - F.softplus(-2.0 * pre))).sum(-1)
-        return self._squash(pre), log_prob
 
 
 class TADPolicy(BasePolicy):
@@ -137,6 +44,9 @@ class TADPolicy(BasePolicy):
     :param reward_target: ``"arrival"`` or ``"next"`` (:class:`sb3_tad.world_model.WorldModel`)
     :param actor_dist: the actor's parametrisation, one of :data:`ACTOR_DISTS` (see :class:`Actor`)
     :param actor_layers: the actor's hidden layers (dreamer-pytorch: 4)
+    :param actor_entropy: entropy weight, or ``"auto"`` / ``"auto_<init>"`` (:func:`sb3_tad.behavior.parse_entropy`)
+    :param target_entropy: entropy target of a learned coefficient (``"auto"``: ``-action_dim``)
+    :param entropy_lr: learning rate of a learned coefficient (``actor_lr`` when None)
     :param deter_size: GRU state size (128: a CPU-friendly size; dreamer-pytorch uses 200)
     :param stoch_size: Gaussian latent size
     :param hidden_size: MLP width of the world model, actor and critic (dreamer-pytorch: 200)
@@ -174,6 +84,9 @@ class TADPolicy(BasePolicy):
         reward_target: str = "arrival",
         actor_dist: str = "tanh_normal",
         actor_layers: int = 2,
+        actor_entropy: float | str = 3e-4,
+        target_entropy: float | str = "auto",
+        entropy_lr: float | None = None,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}
@@ -206,6 +119,7 @@ class TADPolicy(BasePolicy):
         self.task_head_hidden, self.task_embed_dim = task_head_hidden, task_embed_dim
         self.embed_size = embed_size
         self.actor_lr, self.critic_lr = actor_lr, critic_lr
+        self.actor_entropy, self.target_entropy, self.entropy_lr = actor_entropy, target_entropy, entropy_lr
         self.action_dim = int(np.prod(action_space.shape))
         self._build(lr_schedule)
 
@@ -227,17 +141,19 @@ class TADPolicy(BasePolicy):
             embed_size=self.embed_size,
             reward_target=self.reward_target,  # type: ignore[arg-type]
         )
-        self.actor = Actor(feat_dim, self.action_dim, self.hidden_size, self.actor_layers, dist=self.actor_dist)
-        self.critic = mlp(feat_dim, 1, self.hidden_size, 2)
-        self.critic_target = mlp(feat_dim, 1, self.hidden_size, 2)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.return_normalizer = ReturnNormalizer()
+        self.behavior = Behavior(
+            feat_dim, self.action_dim, self.hidden_size, self.actor_layers, self.actor_dist, self.actor_lr,
+            self.critic_lr, self.actor_entropy, self.target_entropy, self.entropy_lr, self.optimizer_class,
+            self.optimizer_kwargs,
+        )  # fmt: skip
         self.wm_optimizer = self.optimizer_class(self.world_model.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-        self.actor_optimizer = self.optimizer_class(self.actor.parameters(), lr=self.actor_lr, **self.optimizer_kwargs)
-        self.critic_optimizer = self.optimizer_class(self.critic.parameters(), lr=self.critic_lr, **self.optimizer_kwargs)
         # SB3 code that looks for `policy.optimizer` (e.g. learning-rate logging) finds the world model's.
         self.optimizer = self.wm_optimizer
+
+    @property
+    def actor(self) -> Actor:
+        """The behaviour learner's actor (what :meth:`predict` acts with)."""
+        return self.behavior.actor
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -259,6 +175,9 @@ class TADPolicy(BasePolicy):
             task_embed_dim=self.task_embed_dim,
             actor_lr=self.actor_lr,
             critic_lr=self.critic_lr,
+            actor_entropy=self.actor_entropy,
+            target_entropy=self.target_entropy,
+            entropy_lr=self.entropy_lr,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
             lr_schedule=self._dummy_schedule,
@@ -378,48 +297,18 @@ class TADPolicy(BasePolicy):
         reward_now: th.Tensor,
         deterministic: bool,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """``h_t``, ``s_t`` and the action: the ops of ``RSSM.img_inputs``/``gru_step``/``post_inputs``/``posterior``,
-        ``MultiEncoder.forward`` and ``Actor.act``, in the same order, written flat.
-
-        At one env a call is ~40 tiny ops, so Python overhead (method calls, ``nn.Module.__getattr__`` for every
-        weight) costs more than the arithmetic; here the layers are read from ``_modules``/``_parameters`` on every
-        call (so optimiser steps, ``load_state_dict`` and replaced layers are always seen). The posterior's std is
-        not computed for deterministic actions, which do not use it. ``tests/test_speed_equivalence.py`` checks this is
-        bit-identical to the module methods.
-        """
+        """``h_t``, ``s_t`` (one :meth:`sb3_tad.world_model.RSSM.obs_step`) and the action (``Actor.act``)."""
         wm = self._modules["world_model"]
-        rssm, encoder = wm._modules["rssm"], wm._modules["encoder"]
-        layers = rssm._modules
+        rssm = wm._modules["rssm"]
+        n = deter.shape[0]
         # the reward this step's latent reads (RSSM.latent_rewards): the previous call's with lag 1, else the latest
         latent_reward = prev_reward if rssm.reward_lag else reward_now
-        # RSSM.img_inputs + RSSM.gru_step
-        x = F.linear(prev_action, layers["img_in_action"]._parameters["weight"])
-        if layers.get("img_in_reward") is not None:  # reward_input="gru" (otherwise None: not a submodule)
-            x = x + F.linear(symlog(latent_reward), layers["img_in_reward"]._parameters["weight"])
-        p = layers["img_in_stoch"]._parameters
-        x = elu(F.linear(stoch, p["weight"], p["bias"]) + x)
-        p = layers["gru"]._parameters
-        deter = th.gru_cell(x, deter, p["weight_ih"], p["weight_hh"], p["bias_ih"], p["bias_hh"])
-        # MultiEncoder.forward (the CNNs, which dominate a pixel step anyway, through the module)
-        if encoder.layout.image_keys:
-            embed = encoder(obs, (deter.shape[0],))
-        else:
-            embed = run_mlp(encoder._modules["mlp"], encoder.vectors(obs, (deter.shape[0],)))
-        # RSSM.post_inputs + RSSM.posterior
-        y = F.linear(embed, layers["post_in_embed"]._parameters["weight"])
-        if layers.get("post_in_reward") is not None:  # reward_input="posterior"
-            y = y + F.linear(symlog(latent_reward), layers["post_in_reward"]._parameters["weight"])
-        p = layers["post_in_deter"]._parameters
-        y = elu(F.linear(deter, p["weight"], p["bias"]) + y)
-        p = layers["post_out"]._parameters
-        mean, raw_std = F.linear(y, p["weight"], p["bias"]).chunk(2, -1)
-        actor = self._modules["actor"]
-        if deterministic:  # the posterior mean and the actor's mode (Actor.act)
-            stoch = mean
-            return deter, stoch, actor.mode(th.cat([deter, stoch], -1))
-        std = F.softplus(raw_std) + rssm.min_std
-        stoch = mean + std * th.randn_like(std)
-        return deter, stoch, actor.act(th.cat([deter, stoch], -1))
+        noise = None if deterministic else th.randn(n, rssm.stoch_size, device=deter.device)
+        embed = wm._modules["encoder"].forward(obs, (n,))  # forward: no hooks are registered on the encoder
+        deter, stoch, _, _ = rssm.obs_step(deter, stoch, prev_action, latent_reward, embed, noise)
+        feat = th.cat([deter, stoch], -1)
+        actor = self._modules["behavior"]._modules["actor"]
+        return deter, stoch, (actor.mode(feat) if deterministic else actor.act(feat))
 
     def _unscale(self, scaled: np.ndarray) -> np.ndarray:
         """SB3's ``unscale_action`` (``low + 0.5 (a + 1) (high - low)``, bit for bit) with cached bounds."""

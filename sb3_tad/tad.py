@@ -25,8 +25,9 @@ Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
-from typing import Any, ClassVar, TypeVar
+from typing import Any, Callable, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -39,16 +40,15 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
+from sb3_tad.behavior import ImaginationSettings, NonFiniteLossError, parse_entropy
 from sb3_tad.buffers import TaskSequenceReplayBuffer
 from sb3_tad.checkpoints import AtomicCheckpointMixin
-from sb3_tad.imagination import lambda_return
 from sb3_tad.policies import TADPolicy
 from sb3_tad.task_losses import SC_POSITIVES, TASK_LOSS_KINDS, task_loss
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_TARGETS, observation_layout, run_mlp, symexp, symlog
+from sb3_tad.world_model import REWARD_INPUTS, REWARD_TARGETS, observation_layout
 from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is_reward_informed
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
@@ -239,20 +239,19 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.kl_form = kl_form
         self.actor_lr = actor_lr
         self.critic_lr = critic_lr
+        parse_entropy(actor_entropy)  # fail before the env is built; Behavior owns the coefficient
         self.actor_entropy = actor_entropy
         self.target_entropy = target_entropy
-        if entropy_lr is not None and (isinstance(entropy_lr, bool) or not isinstance(entropy_lr, (int, float)) or entropy_lr <= 0):
-            raise ValueError(f"entropy_lr must be a float > 0 or None, got {entropy_lr!r}")
         self.entropy_lr = entropy_lr
-        self._entropy_init = self._parse_actor_entropy(actor_entropy)
-        self.log_entropy_coef: th.Tensor | None = None  # set up in _setup_model when the coefficient is learned
-        self.entropy_coef_optimizer: th.optim.Optimizer | None = None
         self.grad_clip = grad_clip
         self.exploration_noise = exploration_noise
         self.n_tasks = n_tasks
         self.task_param_dim = task_param_dim
         self._last_carry: tuple[np.ndarray, ...] | None = None
         self._seen_terminal = False  # whether replay holds a true termination (then imagination uses the continue head)
+        # Profilers' hook: called with "world_model" before each update's model step, then by Behavior.update with
+        # "actor", "critic" and "end" (benchmarks/throughput.py times and counts FLOPs between the marks).
+        self.update_probe: Callable[[str], None] | None = None
 
         if self.env is not None:
             self._check_env(self.env)
@@ -300,24 +299,6 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         if self.task_loss == "param" and self.task_param_dim < 1:
             raise ValueError("task_loss='param' needs a task parameter vector (task_param_dim >= 1, info['task_vector'])")
 
-    @staticmethod
-    def _parse_actor_entropy(value: float | str) -> float | None:
-        """The initial coefficient when ``value`` is ``"auto"``/``"auto_<init>"``, None for a fixed weight."""
-        if isinstance(value, str):
-            if value == "auto":
-                return 1.0
-            if value.startswith("auto_"):
-                try:
-                    init = float(value[len("auto_"):])
-                except ValueError:
-                    init = -1.0
-                if init > 0:
-                    return init
-            raise ValueError(f"actor_entropy must be a float >= 0, 'auto' or 'auto_<init>' with init > 0, got {value!r}")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
-            raise ValueError(f"actor_entropy must be a float >= 0, 'auto' or 'auto_<init>' with init > 0, got {value!r}")
-        return None
-
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
@@ -346,28 +327,20 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             reward_target=self.reward_target,
             actor_lr=self.actor_lr,
             critic_lr=self.critic_lr,
+            actor_entropy=self.actor_entropy,
+            target_entropy=self.target_entropy,
+            entropy_lr=self.entropy_lr,
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)
-        if self._entropy_init is not None:
-            action_dim = int(np.prod(self.action_space.shape))
-            if self.target_entropy == "auto":
-                self.target_entropy = -float(action_dim)
-            elif isinstance(self.target_entropy, str):
-                raise ValueError(f"target_entropy must be a float or 'auto', got {self.target_entropy!r}")
-            self.target_entropy = float(self.target_entropy)
-            self.log_entropy_coef = th.log(th.ones(1, device=self.device) * self._entropy_init).requires_grad_(True)
-            self.entropy_coef_optimizer = th.optim.Adam([self.log_entropy_coef], lr=self.entropy_lr or self.actor_lr)
         self._convert_train_freq()
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_last_carry"]
+        return [*super()._excluded_save_params(), "_last_carry", "update_probe"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts = ["policy", "policy.wm_optimizer", "policy.actor_optimizer", "policy.critic_optimizer"]
-        if self.log_entropy_coef is None:
-            return state_dicts, []
-        return [*state_dicts, "entropy_coef_optimizer"], ["log_entropy_coef"]
+        optimizers = [f"policy.behavior.{name}" for name in self.policy.behavior.optimizers()]
+        return ["policy", "policy.wm_optimizer", *optimizers], []
 
     # ------------------------------------------------------------------ collection
     def _setup_learn(
@@ -454,10 +427,27 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.wm_optimizer)
         logs: dict[str, list[float]] = defaultdict(list)
+        probe = self.update_probe
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, self.seq_len)
+            if probe is not None:
+                probe("world_model")
+            t0 = time.perf_counter()
             start_feat, start_reward = self._train_world_model(data, logs)
-            self._train_behavior(start_feat, start_reward, logs)
+            logs["world_model_s"].append(time.perf_counter() - t0)
+            settings = ImaginationSettings(
+                self.imagination_horizon, self.imagination_batch, self.gamma, self.lambda_, self.tau, self.grad_clip,
+                use_continue=self._seen_terminal,
+            )
+            try:
+                metrics = self.policy.behavior.update(self.policy.world_model, start_feat, start_reward, settings, probe)
+            except NonFiniteLossError as error:
+                raise RuntimeError(
+                    f"{type(self).__name__} {error} at update {self._n_updates}; lower the learning rates or check the "
+                    "env's observations and rewards"
+                ) from error
+            for key, value in metrics.items():
+                logs[key].append(value)
             self._n_updates += 1
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
@@ -507,71 +497,6 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         logs["kl"].append(out.metrics["kl"])
         logs["task_loss"].append(float(terms["task"].detach()) if "task" in terms else 0.0)
         return feat.detach().reshape(-1, feat.shape[-1]), data.rewards.reshape(-1).float()
-
-    def _train_behavior(self, start_feat: th.Tensor, start_reward: th.Tensor, logs: dict[str, list[float]]) -> None:
-        """Imagine from random posterior states; update the actor (dynamics backprop) and the critic (TD(lambda))."""
-        policy = self.policy
-        wm, actor = policy.world_model, policy.actor
-        rssm = wm.rssm
-        n = min(self.imagination_batch, start_feat.shape[0])
-        idx = th.randperm(start_feat.shape[0], device=start_feat.device)[:n]
-        feat = start_feat[idx]
-        deter, stoch = feat[:, : rssm.deter_size], feat[:, rssm.deter_size :]
-
-        wm.requires_grad_(False)  # gradients flow through the dynamics into the actor, not into the model
-        try:
-            imagined = wm.imagine(deter, stoch, start_reward[idx], actor, self.imagination_horizon)
-            traj, rewards, log_probs = imagined.feats, imagined.rewards, imagined.log_probs
-            # Until a true termination has been seen, the continue head's target was always 1; using its imperfect
-            # output would let negative-reward tasks "gain" by steering towards predicted termination.
-            cont = wm.continue_prob(traj) if self._seen_terminal else th.ones_like(rewards)
-            discounts = self.gamma * cont
-            # The lambda-returns never read values[0] (the start state's): the target critic runs on traj[1:] only,
-            # and a zero row keeps the (H + 1, n) layout of lambda_return's arguments.
-            values = symexp(run_mlp(policy.critic_target, traj[1:]).squeeze(-1))
-            values = th.cat([th.zeros_like(values[:1]), values])
-        finally:
-            wm.requires_grad_(True)
-        returns = lambda_return(rewards, values, discounts, self.lambda_)  # (H, n)
-        with th.no_grad():
-            # weight of step k: the probability of still being alive there (1 at the start state)
-            weights = th.cumprod(th.cat([th.ones_like(cont[:1]), cont[1:-1]], 0), 0)
-        policy.return_normalizer.update(returns)
-        scale = policy.return_normalizer.scale
-        entropy = -log_probs  # (H, n) sample estimate of the actor's entropy
-        if self.log_entropy_coef is not None:
-            assert self.entropy_coef_optimizer is not None and isinstance(self.target_entropy, float)
-            entropy_coef = th.exp(self.log_entropy_coef.detach())
-            # SAC's temperature loss: raise the coefficient while the entropy is below its target, lower it above.
-            coef_loss = -(self.log_entropy_coef * (self.target_entropy - entropy.detach()).mean()).sum()
-            self.entropy_coef_optimizer.zero_grad(set_to_none=True)
-            coef_loss.backward()
-            self.entropy_coef_optimizer.step()
-        else:
-            entropy_coef = self.actor_entropy
-        actor_loss = -(weights * (returns / scale + entropy_coef * entropy)).mean()
-
-        value_pred = run_mlp(policy.critic, traj[:-1].detach()).squeeze(-1)
-        critic_loss = 0.5 * (weights * (value_pred - symlog(returns.detach())) ** 2).mean()
-        self._check_finite("behavior", {"actor": actor_loss, "critic": critic_loss})
-
-        policy.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        th.nn.utils.clip_grad_norm_(actor.parameters(), self.grad_clip)
-        policy.actor_optimizer.step()
-        policy.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        th.nn.utils.clip_grad_norm_(policy.critic.parameters(), self.grad_clip)
-        policy.critic_optimizer.step()
-        polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
-
-        logs["actor_loss"].append(float(actor_loss.detach()))
-        logs["critic_loss"].append(float(critic_loss.detach()))
-        logs["imagined_return"].append(float(returns.detach().mean()))
-        logs["imagined_reward"].append(float(rewards.detach()[1:].mean()))
-        logs["return_scale"].append(float(scale))
-        logs["actor_entropy"].append(float(entropy.detach().mean()))
-        logs["entropy_coef"].append(float(entropy_coef))
 
     def learn(
         self: SelfTAD,

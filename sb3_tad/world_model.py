@@ -264,9 +264,11 @@ class MultiEncoder(nn.Module):
         return symlog(th.cat(parts, -1) if len(parts) > 1 else parts[0])
 
     def forward(self, obs: dict[str, th.Tensor], lead: tuple[int, ...]) -> th.Tensor:
-        out = [self.cnns[k](self.images(obs, k, lead)).reshape(*lead, -1) for k in self.layout.image_keys]
-        if self.mlp is not None:
-            out.append(run_mlp(self.mlp, self.vectors(obs, lead)))
+        modules = self._modules  # one dict read per submodule: acting calls this at every env step
+        cnns, vector_mlp = modules["cnns"], modules.get("mlp")
+        out = [cnns[k](self.images(obs, k, lead)).reshape(*lead, -1) for k in self.layout.image_keys]
+        if vector_mlp is not None:
+            out.append(run_mlp(vector_mlp, self.vectors(obs, lead)))
         return th.cat(out, -1) if len(out) > 1 else out[0]
 
 
@@ -368,34 +370,73 @@ class RSSM(nn.Module):
         """Mean and std of ``p(s_t | h_t)``."""
         return self._stats(run_mlp(self.prior_net, deter))
 
+    # The step functions below run once per step in sequential loops (filtering, imagination, acting at one env,
+    # where Python overhead rivals the arithmetic): they call the functional ops on weights read from
+    # `_modules`/`_parameters` (one dict read each, where `self.layer.weight` is two `nn.Module.__getattr__` calls).
+    # The arithmetic is that of the modules; tests/test_world_model.py and tests/test_speed_equivalence.py check it.
     def img_inputs(self, action: th.Tensor, gru_reward: th.Tensor | None) -> th.Tensor:
-        """The action (and, for ``"gru"``, the symlog of the reward the new latent reads) term of the GRU input."""
-        x = F.linear(action, self.img_in_action.weight)
-        if self.img_in_reward is not None:
-            assert gru_reward is not None, "reward_input='gru' needs the reward attached to the previous latent"
-            x = x + F.linear(symlog(gru_reward), self.img_in_reward.weight)
+        """The action (and, for ``"gru"``, the symlog of the reward the new latent reads) term of the GRU input;
+        ``gru_reward`` is ignored by the other routes."""
+        layers = self._modules
+        x = F.linear(action, layers["img_in_action"]._parameters["weight"])
+        reward_layer = layers.get("img_in_reward")
+        if reward_layer is not None:
+            assert gru_reward is not None, "reward_input='gru' needs the reward the new latent reads"
+            x = x + F.linear(symlog(gru_reward), reward_layer._parameters["weight"])
         return x
 
     def post_inputs(self, embed: th.Tensor, post_reward: th.Tensor | None) -> th.Tensor:
-        """The embedding (and, for ``"posterior"``, the symlog of the reward the latent reads) term of the posterior input."""
-        x = F.linear(embed, self.post_in_embed.weight)
-        if self.post_in_reward is not None:
+        """The embedding (and, for ``"posterior"``, the symlog of the reward the latent reads) term of the posterior
+        input; ``post_reward`` is ignored by the other routes."""
+        layers = self._modules
+        x = F.linear(embed, layers["post_in_embed"]._parameters["weight"])
+        reward_layer = layers.get("post_in_reward")
+        if reward_layer is not None:
             assert post_reward is not None, "reward_input='posterior' needs the reward the latent reads"
-            x = x + F.linear(symlog(post_reward), self.post_in_reward.weight)
+            x = x + F.linear(symlog(post_reward), reward_layer._parameters["weight"])
         return x
 
-    # gru_step and posterior run once per step in sequential loops (filtering, imagination, acting): they call the
-    # functional ops directly rather than through nn.Module.__call__; the arithmetic is that of the modules.
     def gru_step(self, deter: th.Tensor, stoch: th.Tensor, img_in: th.Tensor) -> th.Tensor:
         """``h_t = GRU(h_{t-1}, [s_{t-1}, a_{t-1}(, r)])`` given the precomputed action/reward term."""
-        x = elu(F.linear(stoch, self.img_in_stoch.weight, self.img_in_stoch.bias) + img_in)
-        gru = self.gru
-        return th.gru_cell(x, deter, gru.weight_ih, gru.weight_hh, gru.bias_ih, gru.bias_hh)
+        layers = self._modules
+        p = layers["img_in_stoch"]._parameters
+        x = elu(F.linear(stoch, p["weight"], p["bias"]) + img_in)
+        p = layers["gru"]._parameters
+        return th.gru_cell(x, deter, p["weight_ih"], p["weight_hh"], p["bias_ih"], p["bias_hh"])
 
     def posterior(self, deter: th.Tensor, post_in: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Mean and std of ``q(s_t | h_t, o_t(, r))`` given the precomputed embedding/reward term."""
-        x = elu(F.linear(deter, self.post_in_deter.weight, self.post_in_deter.bias) + post_in)
-        return self._stats(F.linear(x, self.post_out.weight, self.post_out.bias))
+        layers = self._modules
+        p = layers["post_in_deter"]._parameters
+        x = elu(F.linear(deter, p["weight"], p["bias"]) + post_in)
+        p = layers["post_out"]._parameters
+        return self._stats(F.linear(x, p["weight"], p["bias"]))
+
+    def _filter_step(
+        self, deter: th.Tensor, stoch: th.Tensor, img_in: th.Tensor, post_in: th.Tensor, noise: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """The posterior step given its precomputed input terms: ``(h_t, s_t, mean, std)``."""
+        deter = self.gru_step(deter, stoch, img_in)
+        mean, std = self.posterior(deter, post_in)
+        return deter, (mean + std * noise if noise is not None else mean), mean, std
+
+    def obs_step(
+        self,
+        deter: th.Tensor,
+        stoch: th.Tensor,
+        action: th.Tensor,
+        reward: th.Tensor | None,
+        embed: th.Tensor,
+        noise: th.Tensor | None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """One filtering step: ``h_t = GRU(h, [s, a(, r)])``, ``s_t ~ q(s_t | h_t, e_t(, r))`` (the mean when ``noise``
+        is None); returns ``(h_t, s_t, mean, std)``. :meth:`observe` runs the same step over a sequence.
+
+        :param reward: ``(n, 1)`` the reward the new latent reads (:meth:`latent_rewards`; ignored for ``"none"``)
+        """
+        img_in = self.img_inputs(action, reward)
+        post_in = self.post_inputs(embed, reward)
+        return self._filter_step(deter, stoch, img_in, post_in, noise)
 
     def img_step(
         self, deter: th.Tensor, stoch: th.Tensor, action: th.Tensor, reward: th.Tensor | None, noise: th.Tensor | None
@@ -404,7 +445,7 @@ class RSSM(nn.Module):
 
         :param reward: ``(n, 1)`` the reward the new latent reads (``"gru"`` only; ignored otherwise)
         """
-        deter = self.gru_step(deter, stoch, self.img_inputs(action, reward if self.img_in_reward is not None else None))
+        deter = self.gru_step(deter, stoch, self.img_inputs(action, reward))
         mean, std = self.prior(deter)
         return deter, (mean + std * noise if noise is not None else mean)
 
@@ -459,9 +500,7 @@ class RSSM(nn.Module):
             if any_first[t]:
                 k = keep_steps[t]
                 deter, stoch = deter * k, stoch * k
-            deter = self.gru_step(deter, stoch, img_steps[t])
-            mean, std = self.posterior(deter, post_steps[t])
-            stoch = mean + std * noise[t] if noise is not None else mean
+            deter, stoch, mean, std = self._filter_step(deter, stoch, img_steps[t], post_steps[t], None if noise is None else noise[t])
             deters.append(deter)
             stochs.append(stoch)
             means.append(mean)

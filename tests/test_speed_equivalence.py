@@ -132,7 +132,7 @@ def test_symlog_symexp_equal_the_sign_formulas():
 
 
 def test_lambda_returns_never_read_the_start_value():
-    """_train_behavior runs the target critic on states 1..H only; values[0] must not matter."""
+    """Behavior.update runs the target critic on states 1..H only; values[0] must not matter."""
     g = th.Generator().manual_seed(0)
     rewards, values, discounts = th.randn(6, 5, generator=g), th.randn(6, 5, generator=g), th.rand(6, 5, generator=g)
     other = values.clone()

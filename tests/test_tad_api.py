@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from operator import attrgetter
 
 import gymnasium as gym
 import numpy as np
@@ -73,9 +74,9 @@ def test_variant_learn_predict_save_load_evaluate(name, tmp_path):
     loaded = cls.load(tmp_path / "model", env=ToySpeedEnv())
     assert type(loaded) is cls and loaded.task_loss == model.task_loss and loaded.reward_input == model.reward_input
     np.testing.assert_array_equal(_rollout(loaded, observations), before)
-    for opt in ("wm_optimizer", "actor_optimizer", "critic_optimizer"):
-        saved = getattr(model.policy, opt).state_dict()["state"]
-        restored = getattr(loaded.policy, opt).state_dict()["state"]
+    for opt in ("wm_optimizer", "behavior.actor_optimizer", "behavior.critic_optimizer"):
+        saved = attrgetter(opt)(model.policy).state_dict()["state"]
+        restored = attrgetter(opt)(loaded.policy).state_dict()["state"]
         assert saved.keys() == restored.keys() and len(saved) > 0
         th.testing.assert_close(saved[0]["exp_avg"], restored[0]["exp_avg"])
     loaded.learn(40, reset_num_timesteps=False)  # learning continues after load
@@ -341,22 +342,25 @@ def test_auto_entropy_coefficient_follows_the_target_and_round_trips(tmp_path):
     up = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=50.0, **TINY)
     down = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=-50.0, **TINY)
     for model in (up, down):
-        assert model.log_entropy_coef is not None and np.isclose(model.log_entropy_coef.detach().exp().item(), 0.1)
+        assert np.isclose(model.policy.behavior.entropy_coef, 0.1)
         model.learn(150)
-    assert up.log_entropy_coef.detach().exp().item() > 0.1 > down.log_entropy_coef.detach().exp().item()
-    assert TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", **TINY).target_entropy == -1.0  # -action_dim
+    assert up.policy.behavior.entropy_coef > 0.1 > down.policy.behavior.entropy_coef
+    assert TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", **TINY).policy.behavior.target_entropy == -1.0  # -action_dim
 
     up.save(tmp_path / "auto")
     loaded = TAD.load(tmp_path / "auto", env=ToySpeedEnv())
-    th.testing.assert_close(loaded.log_entropy_coef, up.log_entropy_coef)
-    assert loaded.entropy_coef_optimizer.state_dict()["state"][0]["step"] == up.entropy_coef_optimizer.state_dict()["state"][0]["step"]
+    b_up, b_loaded = up.policy.behavior, loaded.policy.behavior
+    th.testing.assert_close(b_loaded.log_entropy_coef, b_up.log_entropy_coef)
+    assert b_loaded.entropy_optimizer.state_dict()["state"][0]["step"] == b_up.entropy_optimizer.state_dict()["state"][0]["step"]
     loaded.learn(40, reset_num_timesteps=False)
-    assert loaded.log_entropy_coef.requires_grad and loaded.target_entropy == 50.0
+    assert b_loaded.log_entropy_coef.requires_grad and b_loaded.target_entropy == 50.0
+    assert b_loaded.entropy_coef != b_up.entropy_coef  # the loaded coefficient is the one its optimiser moves
 
 
 def test_fixed_entropy_weight_has_no_learned_coefficient():
     model = TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy=1e-3, **TINY)
-    assert model.log_entropy_coef is None and model._get_torch_save_params()[1] == []
+    behavior = model.policy.behavior
+    assert behavior.log_entropy_coef is None and behavior.entropy_coef == 1e-3 and "entropy_optimizer" not in behavior.optimizers()
 
 
 @pytest.mark.parametrize("bad", ["autox", "auto_0", "auto_-1", -0.1, "high"])
@@ -370,9 +374,9 @@ def test_entropy_lr_sets_the_coefficient_rate():
     moved = {}
     for lr in (1e-4, 1e-3):
         model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=50.0, entropy_lr=lr, **TINY)
-        assert model.entropy_coef_optimizer.param_groups[0]["lr"] == lr
+        assert model.policy.behavior.entropy_optimizer.param_groups[0]["lr"] == lr
         model.learn(150)
-        moved[lr] = model.log_entropy_coef.item() - np.log(0.1)
+        moved[lr] = model.policy.behavior.log_entropy_coef.item() - np.log(0.1)
     assert moved[1e-3] > 5 * moved[1e-4] > 0
     with pytest.raises(ValueError, match="entropy_lr must be"):
         TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", entropy_lr=0.0, **TINY)
