@@ -25,12 +25,13 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecNormalize
 
+from tad_envs.wrappers import REWARD_KEY
+
 try:
     import psutil
 except ImportError:  # pragma: no cover
     psutil = None
 
-PREV_REWARD_KEY = "prev_reward"
 PREV_ACTION_KEY = "prev_action"
 # Internal key under which a (non-Dict) Box observation is stored.
 _BOX_KEY = "__obs__"
@@ -164,8 +165,8 @@ class TaskSequenceReplayBuffer(ReplayBuffer):
         if self._is_dict:
             obs_spaces = dict(observation_space.spaces)
             if reconstruct_prev_keys:
-                if PREV_REWARD_KEY in obs_spaces and int(np.prod(obs_spaces[PREV_REWARD_KEY].shape)) == 1:
-                    self._rebuilt_keys.append(PREV_REWARD_KEY)
+                if REWARD_KEY in obs_spaces and int(np.prod(obs_spaces[REWARD_KEY].shape)) == 1:
+                    self._rebuilt_keys.append(REWARD_KEY)
                 if PREV_ACTION_KEY in obs_spaces and int(np.prod(obs_spaces[PREV_ACTION_KEY].shape)) == self.action_dim:
                     self._rebuilt_keys.append(PREV_ACTION_KEY)
             stored_spaces = {k: s for k, s in obs_spaces.items() if k not in self._rebuilt_keys}
@@ -357,11 +358,11 @@ class TaskSequenceReplayBuffer(ReplayBuffer):
 
     def _check_prev_keys(self, env_idx: int, next_obs: dict[str, np.ndarray], action: np.ndarray, reward: float) -> None:
         # Rebuilding prev_* on sampling is only right if they equal the row's reward/action.
-        if PREV_REWARD_KEY in self._rebuilt_keys:
-            seen = float(np.asarray(next_obs[PREV_REWARD_KEY][env_idx]).reshape(-1)[0])
+        if REWARD_KEY in self._rebuilt_keys:
+            seen = float(np.asarray(next_obs[REWARD_KEY][env_idx]).reshape(-1)[0])
             if not np.isclose(seen, reward, rtol=1e-4, atol=1e-5):
                 raise ValueError(
-                    f"next_obs['{PREV_REWARD_KEY}']={seen} of env {env_idx} differs from the stored reward {reward}; "
+                    f"next_obs['{REWARD_KEY}']={seen} of env {env_idx} differs from the stored reward {reward}; "
                     "the buffer rebuilds it from the reward, so the reward wrapper must be the last reward change "
                     "(or pass reconstruct_prev_keys=False to store it as is)."
                 )
@@ -539,7 +540,7 @@ class TaskSequenceReplayBuffer(ReplayBuffer):
         if self._is_dict:
             obs: np.ndarray | dict[str, np.ndarray] = {}
             for key, space in self.observation_space.spaces.items():  # type: ignore[union-attr]
-                if key == PREV_REWARD_KEY and key in self._rebuilt_keys:
+                if key == REWARD_KEY and key in self._rebuilt_keys:
                     value = rewards.reshape((*rows.shape, *space.shape))
                 elif key == PREV_ACTION_KEY and key in self._rebuilt_keys:
                     value = self._unscale_action(actions).reshape((*rows.shape, *space.shape))

@@ -235,7 +235,7 @@ def latent_from_state(model: BaseAlgorithm, state: Any) -> np.ndarray:
     from sb3_tad.policies import TADPolicy
 
     if isinstance(getattr(model, "policy", None), TADPolicy):
-        deter, stoch = state[0], state[1]
+        deter, stoch = state.deter, state.stoch
         return np.concatenate([np.asarray(deter), np.asarray(stoch)], axis=-1)
     if state is None:
         raise TypeError(f"{type(model).__name__} is not recurrent (predict returns no state): there is no latent to embed")
@@ -370,7 +370,7 @@ def imagine_frames(
             obs_seq.append({k: np.asarray(v)[0] for k, v in obs.items()})
             action, state = model.predict(obs, state=state, episode_start=start, deterministic=deterministic)
             # The RSSM's action input of the next row is the scaled action the policy took.
-            actions.append(np.asarray(state[2])[0].copy())
+            actions.append(np.asarray(state.prev_action)[0].copy())
             obs, _, done, _ = venv.step(action)
             start = np.zeros(1, dtype=bool)
             if done[0]:

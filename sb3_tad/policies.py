@@ -2,9 +2,9 @@
 
 ``predict(obs, state, episode_start, deterministic)`` carries the latent the way sb3-contrib's
 RecurrentPPO carries its LSTM state, so ``evaluate_policy`` and rl_zoo3's ``enjoy`` work unchanged.
-The state is a tuple of float32 arrays ``(h, s, prev_action, prev_reward)``:
+The state is a :class:`RecurrentState` of float32 arrays ``(deter, stoch, prev_action, prev_reward)``:
 
-* ``h`` ``(n_envs, deter_size)`` and ``s`` ``(n_envs, stoch_size)``: the filtered RSSM state;
+* ``deter`` ``(n_envs, deter_size)`` and ``stoch`` ``(n_envs, stoch_size)``: the filtered RSSM state ``h``, ``s``;
 * ``prev_action`` ``(n_envs, action_dim)``: the action returned last, in ``[-1, 1]`` (the RSSM input ``a_{t-1}``);
 * ``prev_reward`` ``(n_envs, 1)``: the ``"prev_reward"`` of the previous observation, the reward a latent reads one
   step later with ``reward_target="arrival"`` (with ``"next"`` it reads the current observation's).
@@ -14,7 +14,7 @@ The state is a tuple of float32 arrays ``(h, s, prev_action, prev_reward)``:
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -28,7 +28,13 @@ from sb3_tad.behavior import ACTOR_DISTS, Actor, Behavior
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
 from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, REWARD_TARGETS, WorldModel
 
-RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+class RecurrentState(NamedTuple):
+    """TAD's recurrent state, SB3's ``state`` of ``predict`` (float32 arrays; see the module docstring)."""
+
+    deter: np.ndarray  # (n_envs, deter_size)
+    stoch: np.ndarray  # (n_envs, stoch_size)
+    prev_action: np.ndarray  # (n_envs, action_dim), in [-1, 1]
+    prev_reward: np.ndarray  # (n_envs, 1)
 
 
 class TADPolicy(BasePolicy):
@@ -188,7 +194,7 @@ class TADPolicy(BasePolicy):
     def initial_state(self, n_envs: int) -> RecurrentState:
         """Zeros: the state at an episode start."""
         z = np.zeros
-        return (
+        return RecurrentState(
             z((n_envs, self.deter_size), np.float32),
             z((n_envs, self.stoch_size), np.float32),
             z((n_envs, self.action_dim), np.float32),
@@ -268,7 +274,7 @@ class TADPolicy(BasePolicy):
             state = self.initial_state(n)
         if len(state) != 4 or state[0].shape != (n, self.deter_size):
             raise ValueError(
-                f"state must be the tuple (h, s, prev_action, prev_reward) returned by predict() for {n} env(s); "
+                f"state must be the RecurrentState (deter, stoch, prev_action, prev_reward) returned by predict() for {n} env(s); "
                 f"got {len(state)} arrays, the first of shape {getattr(state[0], 'shape', None)}"
             )
         to_tensor = self._state_tensor
@@ -284,7 +290,7 @@ class TADPolicy(BasePolicy):
         deter, stoch, action = self._filter_and_act(obs, deter, stoch, prev_action, prev_reward, reward_now, deterministic)
         action_np = action.numpy(force=True)
         # the reward tensor may share memory with the caller's observation (no deep copy): copy it into the state
-        new_state = (deter.numpy(force=True), stoch.numpy(force=True), action_np, reward_now.numpy(force=True).copy())
+        new_state = RecurrentState(deter.numpy(force=True), stoch.numpy(force=True), action_np, reward_now.numpy(force=True).copy())
         return action_np, new_state, vectorized
 
     def _filter_and_act(

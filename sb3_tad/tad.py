@@ -47,7 +47,7 @@ from sb3_tad.behavior import ImaginationSettings, NonFiniteLossError, parse_entr
 from sb3_tad.buffers import TaskSequenceReplayBuffer
 from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.policies import TADPolicy
-from sb3_tad.task_losses import SC_POSITIVES, TASK_LOSS_KINDS, task_loss
+from sb3_tad.task_losses import SC_POSITIVES, TASK_LOSS_KINDS, task_term
 from sb3_tad.world_model import REWARD_INPUTS, REWARD_TARGETS, observation_layout
 from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is_reward_informed
 
@@ -247,7 +247,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.exploration_noise = exploration_noise
         self.n_tasks = n_tasks
         self.task_param_dim = task_param_dim
-        self._last_carry: tuple[np.ndarray, ...] | None = None
+        self._last_state: tuple[np.ndarray, ...] | None = None
         self._seen_terminal = False  # whether replay holds a true termination (then imagination uses the continue head)
         # Profilers' hook: called with "world_model" before each update's model step, then by Behavior.update with
         # "actor", "critic" and "end" (benchmarks/throughput.py times and counts FLOPs between the marks).
@@ -336,7 +336,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self._convert_train_freq()
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_last_carry", "update_probe"]
+        return [*super()._excluded_save_params(), "_last_state", "update_probe"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         optimizers = [f"policy.behavior.{name}" for name in self.policy.behavior.optimizers()]
@@ -352,8 +352,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         progress_bar: bool = False,
     ):
         out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        if self._last_carry is None or self._last_carry[0].shape[0] != self.n_envs:
-            self._last_carry = self.policy.initial_state(self.n_envs)
+        if self._last_state is None or self._last_state[0].shape[0] != self.n_envs:
+            self._last_state = self.policy.initial_state(self.n_envs)
             self._last_episode_starts = np.ones(self.n_envs, dtype=bool)
         return out
 
@@ -365,12 +365,12 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
     ) -> tuple[np.ndarray, np.ndarray]:
         """Filter the latent with the new observation, then act: random while warming up, else the sampled actor.
 
-        The latent is filtered during warm-up too, with the random action written into the carry, so it is
+        The latent is filtered during warm-up too, with the random action written into the recurrent state, so it is
         consistent when the actor takes over mid-episode.
         """
         assert self._last_obs is not None, "self._last_obs was not set"
-        scaled, carry, _ = self.policy.step(
-            self._last_obs, self._last_carry, self._last_episode_starts, deterministic=False  # type: ignore[arg-type]
+        scaled, state, _ = self.policy.step(
+            self._last_obs, self._last_state, self._last_episode_starts, deterministic=False  # type: ignore[arg-type]
         )
         if not np.all(np.isfinite(scaled)):
             raise RuntimeError(
@@ -384,7 +384,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         if action_noise is not None:
             scaled = scaled + action_noise()
         scaled = np.clip(scaled, -1.0, 1.0).astype(np.float32).reshape(n_envs, -1)
-        self._last_carry = (carry[0], carry[1], scaled, carry[3])
+        self._last_state = state._replace(prev_action=scaled)
         return self.policy.unscale_action(scaled), scaled
 
     def _store_transition(
@@ -473,7 +473,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         total = out.total
         if self.task_loss is not None:
             assert wm.task_head is not None
-            t_loss, t_metrics = task_loss(
+            t_loss, t_metrics = task_term(
                 self.task_loss, wm.task_head(feat), data.task_id, data.task_params, temperature=self.sc_temperature,
                 positives=self.sc_positives,
             )

@@ -303,7 +303,7 @@ class TaskHead(nn.Module):
         return self.net(features)
 
 
-def task_loss(
+def task_term(
     kind: str | None,
     head_output: th.Tensor | None,
     task_id: th.Tensor | None = None,

@@ -43,10 +43,7 @@ from stable_baselines3.common.preprocessing import is_image_space, is_image_spac
 from torch import nn
 from torch.nn import functional as F
 
-try:  # the lead's wrapper module defines the key names; keep a fallback so this file imports alone
-    from tad_envs.wrappers import ACTION_KEY, REWARD_KEY
-except ImportError:  # pragma: no cover
-    REWARD_KEY, ACTION_KEY = "prev_reward", "prev_action"
+from tad_envs.wrappers import ACTION_KEY, REWARD_KEY
 
 RewardInput = Literal["gru", "posterior", "none"]
 REWARD_INPUTS = ("gru", "posterior", "none")

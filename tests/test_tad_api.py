@@ -265,7 +265,7 @@ def test_sc_positives_picks_the_supcon_form(positives, monkeypatch, tmp_path):
     import sb3_tad.tad as tad_module
     from sb3_tad.task_losses import supervised_contrastive_loss
 
-    real, seen = tad_module.task_loss, []
+    real, seen = tad_module.task_term, []
 
     def spy(kind, head_output, task_id=None, *args, **kwargs):
         loss, metrics = real(kind, head_output, task_id, *args, **kwargs)
@@ -274,7 +274,7 @@ def test_sc_positives_picks_the_supcon_form(positives, monkeypatch, tmp_path):
         seen.append((loss.item(), forms))
         return loss, metrics
 
-    monkeypatch.setattr(tad_module, "task_loss", spy)
+    monkeypatch.setattr(tad_module, "task_term", spy)
     model = TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="sc", sc_positives=positives, seed=0, **TINY)
     model.learn(100)
     assert seen

@@ -42,14 +42,14 @@ def _fixed_batch_losses(model, batch) -> dict[str, float]:
     """World-model and task losses of one fixed batch (same latent noise each time)."""
     import torch as th
 
-    from sb3_tad.task_losses import task_loss
+    from sb3_tad.task_losses import task_term
 
     th.manual_seed(123)
     wm = model.policy.world_model
     with th.no_grad():
         out = wm.loss(batch.observations, batch.actions, batch.rewards, batch.is_first, batch.is_terminal)
         feat = wm.features(out.states.deter, out.states.stoch)
-        t_loss, metrics = task_loss("ce", wm.task_head(feat), batch.task_id)
+        t_loss, metrics = task_term("ce", wm.task_head(feat), batch.task_id)
     return {"reward": float(out.terms["reward"]), "recon": float(out.terms["recon"]), "task": float(t_loss),
             "accuracy": metrics["task_accuracy"]}
 

@@ -12,7 +12,7 @@ from sb3_tad.task_losses import (
     cross_entropy_task_loss,
     nearest_centroid_accuracy,
     supervised_contrastive_loss,
-    task_loss,
+    task_term,
     task_parameter_loss,
 )
 
@@ -291,7 +291,7 @@ def test_supcon_positives_errors():
     with pytest.raises(ValueError, match="leading dims"):
         supervised_contrastive_loss(th.randn(4, 3, 2), th.zeros(4, dtype=th.long), positives="per_step")
     with pytest.raises(ValueError, match="SupCon positives"):
-        task_loss("sc", th.randn(4, 2), th.tensor(LABELS), positives="per-step")
+        task_term("sc", th.randn(4, 2), th.tensor(LABELS), positives="per-step")
 
 
 def test_task_parameter_loss_matches_hand_value():
@@ -329,29 +329,29 @@ def test_task_loss_dispatch():
     params = th.randn(4, 5, 2)
     mask = th.rand(4, 5) > 0.2
     logits = th.randn(4, 5, 3)
-    loss, metrics = task_loss("ce", logits, ids, mask=mask)
+    loss, metrics = task_term("ce", logits, ids, mask=mask)
     ref_loss, ref_acc = cross_entropy_task_loss(logits, ids, mask)
     assert loss.item() == pytest.approx(ref_loss.item()) and metrics == pytest.approx(
         {"task_loss": ref_loss.item(), "task_accuracy": ref_acc.item()}
     )
     emb = th.randn(4, 5, 8)
-    loss, metrics = task_loss("sc", emb, ids, mask=mask, temperature=0.2)
+    loss, metrics = task_term("sc", emb, ids, mask=mask, temperature=0.2)
     assert loss.item() == pytest.approx(supervised_contrastive_loss(emb, ids, 0.2, mask).item())
     assert set(metrics) == {"task_loss", "task_accuracy"}
-    loss, _ = task_loss("sc", emb, ids, mask=mask, temperature=0.2, positives="per_step")
+    loss, _ = task_term("sc", emb, ids, mask=mask, temperature=0.2, positives="per_step")
     assert loss.item() == pytest.approx(supervised_contrastive_loss(emb, ids, 0.2, mask, positives="per_step").item())
     assert loss.item() != pytest.approx(supervised_contrastive_loss(emb, ids, 0.2, mask).item(), rel=1e-4)
     pred = th.randn(4, 5, 2)
-    loss, metrics = task_loss("param", pred, ids, params, mask)
+    loss, metrics = task_term("param", pred, ids, params, mask)
     assert loss.item() == pytest.approx(task_parameter_loss(pred, params, mask).item())
     assert set(metrics) == {"task_loss"}
-    loss, metrics = task_loss(None, None)
+    loss, metrics = task_term(None, None)
     assert loss.item() == 0.0 and metrics == {}
     with pytest.raises(ValueError, match="unknown task loss kind 'mse'"):
-        task_loss("mse", pred, ids)
+        task_term("mse", pred, ids)
     with pytest.raises(ValueError, match="task_params"):
-        task_loss("param", pred, ids)
+        task_term("param", pred, ids)
     with pytest.raises(ValueError, match="task_param_dim"):
-        task_loss("param", th.randn(4, 5, 0), ids, th.randn(4, 5, 0))
+        task_term("param", th.randn(4, 5, 0), ids, th.randn(4, 5, 0))
     with pytest.raises(ValueError, match="task_id"):
-        task_loss("ce", logits, None)
+        task_term("ce", logits, None)
