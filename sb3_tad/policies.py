@@ -249,7 +249,7 @@ class TADPolicy(BasePolicy):
         """A float32 state array as a tensor; the usual case (a float32 array returned by ``step``) is shared, not
         copied: ``step`` never writes into the state it is given."""
         if device.type == "cpu" and type(x) is np.ndarray and x.dtype == np.float32 and x.flags.c_contiguous and x.flags.writeable:
-            return th.from_numpy(x)  # ~4x cheaper than th.as_tensor(x, dtype=..., device=...)
+            return th.from_numpy(x)  # no copy and no dtype/device dispatch, unlike th.as_tensor
         return th.as_tensor(x, dtype=th.float32, device=device)
 
     @th.inference_mode()
@@ -266,7 +266,7 @@ class TADPolicy(BasePolicy):
             observation was batched
         """
         self._check_obs(observation)
-        # BasePolicy.device walks the module tree per call; this chain of dict reads is ~8x cheaper than attributes
+        # BasePolicy.device walks the module tree per call; a chain of dict reads does not
         device = self._modules["world_model"]._modules["rssm"]._modules["gru"]._parameters["weight_hh"].device
         obs, vectorized = self._obs_tensors(observation, device)
         n = obs[REWARD_KEY].shape[0]

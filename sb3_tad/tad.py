@@ -4,17 +4,14 @@ One update (CleanRL-style, see :meth:`TAD.train`):
 
 1. sample ``batch_size`` sequences of ``seq_len`` rows, balanced over training tasks (the paper's M buffers);
 2. world model: reconstruction + reward + continue + KL (balanced, free nats) + ``task_loss_weight`` x task term;
-3. imagine ``imagination_horizon`` steps with the actor from ``imagination_batch`` random posterior states;
-4. actor: maximise lambda-returns (lambda 0.95, discount 0.99) by backpropagating through the dynamics
-   (dreamer-pytorch), returns divided by ``max(1, S)`` with ``S`` an EMA of their 5th-95th percentile range
-   (DreamerV3's return normalisation, so one set of defaults spans the suite's reward scales), plus entropy;
-5. critic: regress the symlog lambda-return computed with a slow (EMA) target critic (TD(lambda) target).
+3. behaviour (:class:`sb3_tad.behavior.Behavior`): imagine ``imagination_horizon`` steps with the actor from
+   ``imagination_batch`` random posterior states; the actor maximises lambda-returns by backpropagating through
+   the dynamics, the critic regresses them.
 
 Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step rewards about -3..+10):
 
 * sizes 128 deter / 32 stoch / 128 hidden (dreamer-pytorch: 200/30/200), batch 16 x 32, horizon 15 from 256
-  random posterior states, one update per 5 env steps: about 0.45 s per update (0.3 s of CPU time) on one thread
-  of a shared 2-core CPU, most of it dense and element-wise kernels rather than Python overhead;
+  random posterior states, one update per 5 env steps (costs: ``benchmarks/README.md``);
 * scale robustness from DreamerV3: symlog vector inputs, symlog reward and critic regression, percentile return
   normalisation (5th-95th, EMA 0.99, ``max(1, S)``), KL balancing 0.8 with 1 free nat on the posterior side;
 * learning rates 6e-4 (world model, Dreamer), 2e-4 (actor), 3e-4 (critic), Adam eps 1e-5, clip 100;

@@ -96,7 +96,7 @@ class _ExpELU(th.autograd.Function):
         return grad * e
 
 
-# Below this many elements the autograd.Function's fixed cost outweighs the cheaper exp (measured on CPU).
+# Below this many elements the autograd.Function's fixed cost outweighs the cheaper exp (benchmarks/README.md).
 _EXP_ELU_MIN_NUMEL = 16384
 
 
