@@ -264,6 +264,46 @@ class TaskSequenceReplayBuffer(ReplayBuffer):
         self._slot[moved] = slot
         self._member_count[task] = last
 
+    # ------------------------------------------------------------------ pickling
+    #: per-row arrays besides ``observations`` (``_slot`` is the row's position in its task's index)
+    _ROW_ARRAYS = ("actions", "rewards", "is_first", "is_terminal", "task_id", "task_params", "_slot")
+
+    @staticmethod
+    def _filled(capacity: int, stream_count: np.ndarray) -> np.ndarray:
+        """Flat rows holding data: a stream fills its rows from 0 and wraps only once all are written."""
+        return np.concatenate(
+            [env * capacity + np.arange(int(count), dtype=np.int64) for env, count in enumerate(stream_count)]
+        )
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle only the rows written so far (``save_replay_buffer`` of a young run stays small).
+
+        Unpickling restores the full ``capacity``: the buffer samples, and keeps filling, exactly as the pickled one.
+        """
+        state = self.__dict__.copy()
+        rows = self._filled(self.capacity, self._stream_count)
+        state["observations"] = {key: arr[rows] for key, arr in self.observations.items()}
+        for name in self._ROW_ARRAYS:
+            state[name] = getattr(self, name)[rows]
+        state["_members"] = [members[:count].copy() for members, count in zip(self._members, self._member_count)]
+        state["_filled_rows_only"] = True
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if state.pop("_filled_rows_only", False):
+            n_rows = state["capacity"] * state["n_envs"]
+            rows = self._filled(state["capacity"], state["_stream_count"])
+
+            def full(arr: np.ndarray) -> np.ndarray:
+                out = np.zeros((n_rows, *arr.shape[1:]), dtype=arr.dtype)
+                out[rows] = arr
+                return out
+
+            state["observations"] = {key: full(arr) for key, arr in state["observations"].items()}
+            for name in self._ROW_ARRAYS:
+                state[name] = full(state[name])
+        self.__dict__.update(state)
+
     # ------------------------------------------------------------------ writing
     def _write_row(
         self,

@@ -387,6 +387,41 @@ def test_pickle_and_sb3_save_load(tmp_path):
     assert np.all(np.diff(obs_counter(loaded.sample(8, 6)), axis=1) > 0)
 
 
+def test_pickle_stores_only_filled_rows_and_restores_capacity(tmp_path):
+    # A young run's buffer: 100k rows of capacity, 3 x ~60 written. The pickle holds the written rows only.
+    buffer = TaskSequenceReplayBuffer(
+        100_000, wrapper_space(), ACTION_SPACE, device="cpu", n_envs=3, n_tasks=4, task_param_dim=2
+    )
+    collector = FakeCollector(buffer, 3, 9, range(4), np.random.default_rng(5), space="dict", task_params=True)
+    for _ in range(60):
+        collector.step()
+    save_to_pkl(tmp_path / "buffer.pkl", buffer)
+    filled_bytes = buffer.size() * buffer.bytes_per_step
+    assert (tmp_path / "buffer.pkl").stat().st_size < 4 * filled_bytes + 20_000  # not the 100k-row arrays
+    loaded = load_from_pkl(tmp_path / "buffer.pkl")
+    assert loaded.capacity == buffer.capacity and loaded.actions.shape == buffer.actions.shape
+    assert loaded.size() == buffer.size()
+    np.testing.assert_array_equal(loaded.steps_per_task(), buffer.steps_per_task())
+    for seed in range(3):
+        np.random.seed(seed)
+        sa = buffer.sample(8, 6)
+        np.random.seed(seed)
+        sb = loaded.sample(8, 6)
+        for key in sa.observations:
+            assert th.equal(sa.observations[key], sb.observations[key])
+        for name in ("actions", "rewards", "is_first", "is_terminal", "task_id", "task_params"):
+            assert th.equal(getattr(sa, name), getattr(sb, name))
+    # Both keep filling identically (same rows written, same index).
+    twin = pickle.loads(pickle.dumps(collector))  # same counters, episode state and random stream
+    twin.buffer = loaded
+    for _ in range(30):
+        collector.step()
+        twin.step()
+    for key in buffer.observations:
+        np.testing.assert_array_equal(buffer.observations[key], loaded.observations[key])
+    np.testing.assert_array_equal(buffer.steps_per_task(), loaded.steps_per_task())
+
+
 class TaskPendulum(gym.Wrapper):
     """Pendulum with a task label in info, as a tad_envs distribution provides."""
 
