@@ -3,15 +3,21 @@
 SB3 writes a model's zip in place, so a crash mid-save leaves a truncated file where the last good
 checkpoint was. :class:`AtomicCheckpointMixin` writes to a temporary file beside the target and
 moves it over with ``os.replace`` (atomic on POSIX and Windows), and turns the zip/pickle errors of
-a damaged file into one ``ValueError`` that names the file.
+a damaged file into one ``ValueError`` that names the file. A complete checkpoint of another
+algorithm (say a SAC zip given to ``TAD.load``) is named as such, from the policy class it saved,
+before SB3's loader tries to build it.
 """
 
 from __future__ import annotations
 
+import base64
+import importlib
 import io
+import json
 import os
 import pathlib
 import pickle
+import pickletools
 import zipfile
 from typing import Any
 
@@ -35,6 +41,49 @@ def _check_archive(path: pathlib.Path) -> None:
         raise ValueError(f"corrupt checkpoint {str(path)!r}: not a complete zip archive (truncated or overwritten?): {err}") from err
     if bad is not None:
         raise ValueError(f"corrupt checkpoint {str(path)!r}: member {bad!r} fails its CRC check")
+
+
+def saved_policy_class(path: pathlib.Path) -> tuple[str, str] | None:
+    """``(module, qualname)`` of the policy class a complete SB3 zip saved, read without importing it.
+
+    None when the archive has no readable ``data`` member or its ``policy_class`` entry is not a pickled class
+    reference (the caller then leaves the judgement to SB3's loader).
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+        payload = base64.b64decode(data["policy_class"][":serialized:"])
+        strings = [arg for op, arg, _ in pickletools.genops(payload) if isinstance(arg, str)]
+    except (KeyError, TypeError, ValueError, zipfile.BadZipFile, OSError):
+        return None
+    # A class pickles by reference as its module and qualified name (the last two strings before STACK_GLOBAL).
+    if len(strings) < 2:
+        return None
+    return strings[-2], strings[-1]
+
+
+def _check_policy_class(cls: type, path: pathlib.Path) -> None:
+    """Raise ``ValueError`` when the zip holds a policy class that ``cls`` cannot use (another algorithm's file)."""
+    saved = saved_policy_class(path)
+    expected = {policy for policy in getattr(cls, "policy_aliases", {}).values()}
+    if saved is None or not expected:
+        return
+    module, name = saved
+    for policy in expected:
+        if (policy.__module__, policy.__qualname__) == (module, name):
+            return
+    try:
+        saved_class = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        saved_class = None
+    if isinstance(saved_class, type) and issubclass(saved_class, tuple(expected)):
+        return  # a subclass of one of this algorithm's policies
+    wanted = " or ".join(sorted({f"{p.__module__}.{p.__qualname__}" for p in expected}))
+    raise ValueError(
+        f"{str(path)!r} is a complete checkpoint of another algorithm, not of {cls.__name__}: it holds the policy "
+        f"{module}.{name}, while {cls.__name__} expects {wanted}; load it with the class that saved it "
+        "(e.g. stable_baselines3.SAC.load for a SACPolicy)"
+    )
 
 
 class AtomicCheckpointMixin:
@@ -62,6 +111,7 @@ class AtomicCheckpointMixin:
             if not target.exists():
                 raise FileNotFoundError(f"no checkpoint at {str(path)!r}")
             _check_archive(target)
+            _check_policy_class(cls, target)
             path = target
         try:
             return super().load(path, *args, **kwargs)  # type: ignore[misc]

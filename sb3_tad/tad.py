@@ -25,6 +25,10 @@ Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step
 
 from __future__ import annotations
 
+import difflib
+import hashlib
+import json
+import warnings
 from collections import defaultdict
 from typing import Any, ClassVar, TypeVar
 
@@ -53,12 +57,45 @@ from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
 
+_THREADS_LOGGED = False  # the torch thread count is printed once per process (verbose >= 1)
+
 
 def _task_distribution(env: VecEnv) -> Any:
     try:
         return env.get_attr("task_distribution", indices=[0])[0]
     except AttributeError:
         return None
+
+
+def _env_id(env: VecEnv) -> str | None:
+    """The gymnasium id of the VecEnv's first env, None when it was not made from an id."""
+    try:
+        spec = env.get_attr("spec", indices=[0])[0]
+    except AttributeError:
+        return None
+    return getattr(spec, "id", None)
+
+
+def task_signature(distribution: Any) -> str | None:
+    """A digest of a task distribution's training tasks (names and parameters, in order); None without one.
+
+    Two distributions with the same signature train on the same tasks under the same labels, so a checkpoint
+    can continue on either; :meth:`TAD.load` compares it with the signature stored at training time.
+    """
+    if distribution is None:
+        return None
+    from tad_envs.core import jsonable
+
+    tasks = [[task.name, jsonable(task.as_dict())] for task in distribution.tasks("train")]
+    return hashlib.sha1(json.dumps(tasks, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _describe_distribution(env_id: str | None, distribution: Any) -> str:
+    if distribution is None:
+        return f"{env_id or 'an env'} (no task distribution)"
+    names = ", ".join(task.name for task in distribution.tasks("train")[:6])
+    more = ", ..." if distribution.n_train > 6 else ""
+    return f"{env_id or type(distribution).__name__} ({distribution.n_train} train tasks: {names}{more})"
 
 
 class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
@@ -237,6 +274,17 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
+    def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
+        """SB3's alias lookup; a name that is neither an alias nor a registered env id gets a "did you mean"."""
+        if policy_name in self.policy_aliases:
+            return self.policy_aliases[policy_name]
+        close = difflib.get_close_matches(policy_name, [*self.policy_aliases, *gym.registry], n=3, cutoff=0.6)
+        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        raise ValueError(
+            f"{policy_name!r} is neither a policy of {type(self).__name__} ({', '.join(self.policy_aliases)}) nor a "
+            f"registered gymnasium env id{hint} (`import tad_envs` registers the suite's ids)"
+        )
+
     # ------------------------------------------------------------------ env handling
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
@@ -277,6 +325,22 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             )
         if self.task_loss == "param" and self.task_param_dim < 1:
             raise ValueError("task_loss='param' needs a task parameter vector (task_param_dim >= 1, info['task_vector'])")
+        if self.task_loss is not None:
+            try:
+                fixed = env.get_attr("fixed_task_id")
+            except AttributeError:
+                fixed = []
+            unlisted = [i for i, task_id in enumerate(fixed) if task_id == -1]
+            if unlisted:
+                raise ValueError(
+                    f"task_loss={self.task_loss!r} needs labelled training tasks, but env(s) {unlisted} are pinned to "
+                    "explicit task parameters (gym.make(..., task={...})) that are not a listed task of their split, "
+                    "so info['task_id'] is -1; pin a listed task instead (gym.make(..., split='train') then "
+                    "reset(options={'task_id': k}) or vec_env.env_method('pin_task', k)), or use task_loss=None (Dreamer, "
+                    "DreamerWithReward), which trains on any task"
+                )
+        self._env_id = _env_id(env)
+        self._task_signature = task_signature(dist)
 
     @staticmethod
     def _parse_actor_entropy(value: float | str) -> float | None:
@@ -346,6 +410,28 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             return state_dicts, []
         return [*state_dicts, "entropy_coef_optimizer"], ["log_entropy_coef"]
 
+    @classmethod
+    def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
+        """SB3's ``load``; with ``env``, also check that it has the task distribution the checkpoint trained on.
+
+        Checkpoints store the training env's id and :func:`task_signature` (its training tasks); an ``env`` whose
+        training tasks differ (another distribution with the same shapes, or other parameters) raises
+        ``ValueError``. Checkpoints saved before the signature existed load without the check.
+        """
+        model = super().load(path, env, *args, **kwargs)
+        saved = model.__dict__.get("_task_signature")
+        if model.env is not None and saved is not None:
+            dist = _task_distribution(model.env)
+            current = task_signature(dist)
+            if current is not None and current != saved:
+                raise ValueError(
+                    f"checkpoint {str(path)!r} was trained on {model.__dict__.get('_env_id') or 'another env'} "
+                    f"(task signature {saved}), but the env given to load is {_describe_distribution(_env_id(model.env), dist)} "
+                    f"(task signature {current}): its training tasks differ, so the task labels and the learned "
+                    "latent would not match; load with an env of the distribution it was trained on"
+                )
+        return model
+
     # ------------------------------------------------------------------ collection
     def _setup_learn(
         self,
@@ -356,6 +442,22 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         progress_bar: bool = False,
     ):
         out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        global _THREADS_LOGGED
+        if self.verbose >= 1 and not _THREADS_LOGGED:
+            _THREADS_LOGGED = True
+            print(
+                f"{type(self).__name__}: torch uses {th.get_num_threads()} CPU thread(s); torch.set_num_threads(n) (or "
+                "OMP_NUM_THREADS=n before Python starts) changes it. On a CPU shared with other processes 1 thread is "
+                "much faster (benchmarks/README.md, 'Torch threads'); the zoo launcher uses --num-threads 1."
+            )
+        if self._total_timesteps <= self.learning_starts:
+            warnings.warn(
+                f"{type(self).__name__}.learn trains nothing: the run ends at step {self._total_timesteps}, but updates "
+                f"start only after learning_starts={self.learning_starts} random-action steps, so it makes no update "
+                "(at most one where collection rounds up to train_freq); raise total_timesteps (zoo: -n) above "
+                "learning_starts or lower learning_starts",
+                stacklevel=3,
+            )
         if self._last_carry is None or self._last_carry[0].shape[0] != self.n_envs:
             self._last_carry = self.policy.initial_state(self.n_envs)
             self._last_episode_starts = np.ones(self.n_envs, dtype=bool)
@@ -407,6 +509,14 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
                         f"task_loss={self.task_loss!r} needs info['task_id'] on every step, but env {i}'s info has none "
                         f"(keys: {sorted(info)}); use a tad_envs task distribution or task_loss=None"
                     )
+        else:
+            # No task term: labels only balance sampling. A task that is not a listed training task (an explicit
+            # `task=` pin gives task_id -1, a test-split env its test index) is stored as task 0.
+            n_tasks = self.replay_buffer.n_tasks
+            infos = [
+                {**info, "task_id": 0} if "task_id" in info and not 0 <= int(info["task_id"]) < n_tasks else info
+                for info in infos
+            ]
         for done, info in zip(dones, infos):
             if done and not info.get("TimeLimit.truncated", False):
                 self._seen_terminal = True

@@ -229,6 +229,11 @@ class TaskDistributionEnv(gym.Env):
         if task is not None:
             task_distribution.validate(task)
             self._fixed_task = Task(name=_task_name(task), params=dict(task))
+        #: index in the split of the task fixed by ``task=``: -1 when those parameters are not a listed task
+        #: (an unlabelled task), None when no task is fixed
+        self.fixed_task_id: int | None = None
+        if self._fixed_task is not None:
+            self.fixed_task_id = task_distribution.index_of(split, self._fixed_task.params)
         self._pinned_id: int | None = None
         self.task: Task | None = None
         self.task_id: int = -1

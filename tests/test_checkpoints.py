@@ -76,3 +76,38 @@ def test_corrupt_checkpoint_names_the_problem(model, tmp_path, damage):
 def test_missing_checkpoint(tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         TAD.load(tmp_path / "nothing.zip")
+
+
+def test_another_algorithms_checkpoint_is_named_not_called_corrupt(tmp_path):
+    from stable_baselines3 import SAC
+
+    sac = SAC("MlpPolicy", "Pendulum-v1", buffer_size=100, learning_starts=0, policy_kwargs=dict(net_arch=[8]), seed=0)
+    sac.save(tmp_path / "sac.zip")
+    with pytest.raises(ValueError) as info:
+        TAD.load(tmp_path / "sac.zip")
+    message = str(info.value)
+    assert "another algorithm" in message and "stable_baselines3.sac.policies.SACPolicy" in message
+    assert "sb3_tad.policies.TADPolicy" in message and "corrupt" not in message
+    SAC.load(tmp_path / "sac.zip")  # the file itself is fine
+
+
+def test_checkpoint_refuses_an_env_of_another_task_distribution(tmp_path):
+    import gymnasium as gym
+
+    import tad_envs  # noqa: F401  (registers the suite)
+
+    tiny = {**TINY, "buffer_size": 100}
+    TAD("TadCheetahSpeed-v0", seed=0, **tiny).save(tmp_path / "speed.zip")
+    # Same observation and action shapes as TadCheetahSpeed-v0 (17 / 6); other tasks.
+    for other in ("TadHalfCheetahVel-v0", "TadCheetahMix-v0", "TadCheetahSpeedB015-v0"):
+        with pytest.raises(ValueError, match=f"trained on TadCheetahSpeed-v0.*{other}.*training tasks differ"):
+            TAD.load(tmp_path / "speed.zip", env=gym.make(other))
+    # The same distribution loads, on either split.
+    for split in ("train", "test"):
+        loaded = TAD.load(tmp_path / "speed.zip", env=gym.make("TadCheetahSpeed-v0", split=split))
+        assert loaded.n_tasks == 4
+    # A checkpoint written before the signature existed loads without the check.
+    old = TAD("TadCheetahSpeed-v0", seed=0, **tiny)
+    del old._task_signature, old._env_id
+    old.save(tmp_path / "old.zip")
+    TAD.load(tmp_path / "old.zip", env=gym.make("TadCheetahMix-v0"))

@@ -371,3 +371,41 @@ def test_entropy_lr_sets_the_coefficient_rate():
     assert moved[1e-3] > 5 * moved[1e-4] > 0
     with pytest.raises(ValueError, match="entropy_lr must be"):
         TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", entropy_lr=0.0, **TINY)
+
+
+def test_learn_warns_when_no_update_can_happen():
+    model = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
+    with pytest.warns(UserWarning, match="trains nothing.*learning_starts=60"):
+        model.learn(56)
+    assert model._n_updates == 0
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a run past learning_starts trains and does not warn
+        model.learn(40, reset_num_timesteps=False)
+    assert model._n_updates > 0
+
+
+def test_misspelt_env_id_says_so_with_a_suggestion():
+    import tad_envs  # noqa: F401  (registers the suite)
+
+    with pytest.raises(ValueError, match="neither a policy.*nor a registered gymnasium env id.*did you mean 'TadCheetahSpeed-v0'"):
+        TAD("TadCheetahSpeeed-v0")
+    with pytest.raises(ValueError, match="did you mean 'MultiInputPolicy'"):
+        TAD("MultiInputPolcy", ToySpeedEnv())
+
+
+def test_unlisted_pinned_task_trains_without_task_term_and_is_refused_with_one():
+    # gym.make(id, task={...}) with parameters that are not a listed task: info["task_id"] is -1.
+    env = ToySpeedEnv(task={"goal": 0.3})
+    assert env.fixed_task_id == -1 and env.reset(seed=0)[1]["task_id"] == -1
+    for cls in (Dreamer, DreamerWithReward):
+        model = cls("MultiInputPolicy", ToySpeedEnv(task={"goal": 0.3}), seed=0, **TINY)
+        model.learn(100)
+        assert model._n_updates > 0
+        np.testing.assert_array_equal(model.replay_buffer.steps_per_task()[1:], 0)  # one unlabelled task, stored as 0
+    for task_loss in ("ce", "sc", "param"):
+        with pytest.raises(ValueError, match="needs labelled training tasks.*task_id'\\] is -1"):
+            TAD("MultiInputPolicy", ToySpeedEnv(task={"goal": 0.3}), task_loss=task_loss, **TINY)
+    # A listed task pinned by its parameters is labelled: the task term accepts it.
+    TAD("MultiInputPolicy", ToySpeedEnv(task={"goal": 0.5}), task_loss="ce", **TINY)
