@@ -161,6 +161,10 @@ def _with_gym_packages(argv: list[str]) -> list[str]:
     return argv + ["--gym-packages", *GYM_PACKAGES]
 
 
+def _with_num_threads(argv: list[str]) -> list[str]:
+    return argv if _has_option(argv, "--num-threads") else [*argv, "--num-threads", "1"]
+
+
 def _check_algo(argv: Sequence[str], default: str) -> str:
     algo = _option_value(argv, "--algo") or default
     if algo in _IMPORT_ERRORS:
@@ -171,14 +175,16 @@ def _check_algo(argv: Sequence[str], default: str) -> str:
 def train_argv(argv: Sequence[str]) -> list[str]:
     """rl_zoo3 ``train`` arguments with this project's defaults filled in.
 
-    Adds ``--conf-file zoo_configs/<algo>.yml`` (for this project's names, unless given) and
-    ``tad_envs`` to ``--gym-packages``.
+    Adds ``--conf-file zoo_configs/<algo>.yml`` (for this project's names, unless given),
+    ``tad_envs`` to ``--gym-packages`` and ``--num-threads 1`` unless given (``--num-threads -1``
+    keeps torch's default): with torch's default pool, one busy neighbour process on a small CPU
+    slows training several-fold (``benchmarks/README.md``, "Torch threads").
     """
     argv = list(argv)
     algo = _check_algo(argv, default="ppo")
     if algo in ALGORITHMS and not _has_option(argv, "--conf-file", "-conf"):
         argv += ["--conf-file", str(config_path(algo))]
-    return _with_gym_packages(argv)
+    return _with_gym_packages(_with_num_threads(argv))
 
 
 def enjoy_argv(argv: Sequence[str]) -> list[str]:
@@ -186,9 +192,10 @@ def enjoy_argv(argv: Sequence[str]) -> list[str]:
 
     ``-f logs`` instead of rl_zoo3's ``rl-trained-agents`` (which triggers a Hub download) and
     ``--no-render`` unless ``--render`` is given: the suite renders ``rgb_array`` only, and
-    rl_zoo3's enjoy asks for ``render_mode="human"`` (use ``record_video`` for videos).
+    rl_zoo3's enjoy asks for ``render_mode="human"`` (use ``record_video`` for videos);
+    ``--num-threads 1`` unless given, as for ``train``.
     """
-    argv = list(argv)
+    argv = _with_num_threads(list(argv))
     _check_algo(argv, default="ppo")
     if not _has_option(argv, "-f", "--folder"):
         argv += ["--folder", "logs"]
