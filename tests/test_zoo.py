@@ -190,3 +190,12 @@ def test_every_id_trains_with_one_algorithm(k, env_id, tmp_path):
     algo = sorted(zoo.ALGORITHMS)[k % len(zoo.ALGORITHMS)]
     run = _train(algo, env_id, tmp_path, episode_steps=40)
     assert (run / "evaluations.npz").is_file()
+
+
+def test_launcher_defaults_to_one_torch_thread():
+    # torch's default pool collapses beside one busy neighbour process (benchmarks/README.md, "Torch threads")
+    for make_argv in (zoo.train_argv, zoo.enjoy_argv):
+        argv = make_argv(["--algo", "tad", "--env", FAST_ID])
+        assert argv[argv.index("--num-threads") + 1] == "1"
+        argv = make_argv(["--algo", "tad", "--env", FAST_ID, "--num-threads", "-1"])  # the user's choice wins
+        assert argv.count("--num-threads") == 1 and argv[argv.index("--num-threads") + 1] == "-1"
