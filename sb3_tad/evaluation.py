@@ -40,6 +40,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize, VecTransposeImage
 
@@ -87,6 +89,10 @@ class TaskResult:
         """Mean return of the 2nd, 3rd... episode of a trial (state carried over)."""
         return [float(np.mean(self.returns[:, j])) for j in range(1, self.returns.shape[1])]
 
+    def __str__(self) -> str:
+        """One line: the task and its zero-shot return (mean ± std over trials, ``n=1`` for one trial)."""
+        return f"task {self.task_id} ({self.name}): zero-shot return {_pm(self.mean, self.std, len(self.zero_shot))}"
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "task_id": self.task_id,
@@ -132,6 +138,11 @@ class SplitResult:
             return []
         return [float(np.mean(col)) for col in zip(*(t.few_shot_means for t in self.tasks))]
 
+    def __str__(self) -> str:
+        """The :func:`format_results` table of this split, under a line naming the env and the split."""
+        kind = "deterministic" if self.deterministic else "stochastic"
+        return f"{self.env_id}, {self.split} split ({kind} actions)\n{format_results([self])}"
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "env_id": self.env_id,
@@ -166,29 +177,40 @@ def needs_reward_observation(observation_space: spaces.Space) -> bool:
 
 def make_eval_env(
     env: EnvSpec,
-    split: str,
-    observation_space: spaces.Space | None = None,
+    split: str = "test",
+    observation_space: spaces.Space | BaseAlgorithm | None = None,
     n_envs: int = 1,
     env_kwargs: Mapping[str, Any] | None = None,
     wrapper_class: Callable[[gym.Env], gym.Env] | None = None,
     vec_normalize: str | os.PathLike | VecNormalize | None = None,
+    *,
+    task_id: int | None = None,
 ) -> VecEnv:
     """A ``DummyVecEnv`` of ``n_envs`` copies of ``env`` on ``split``, shaped for a model.
+
+    The one-call route to SB3's ``evaluate_policy`` for a reward-informed model (TAD, SAC w/ r...),
+    whose policy needs the previous reward in its observation::
+
+        evaluate_policy(model, make_eval_env("TadCheetahSpeed-v0", "test", model, task_id=0))
 
     :param env: an env id of the suite (made with ``split=split``), or a factory: called as
         ``factory(split=split)`` when it takes a ``split`` argument (an env class of the suite), else
         ``factory()`` and then it must return an env on ``split``
     :param split: ``"train"`` or ``"test"``
-    :param observation_space: the model's observation space: when it holds ``prev_reward`` and
-        the env does not, the env is wrapped in :class:`RewardObservationWrapper` (with the
-        previous action when the space has it)
+    :param observation_space: the model, or its observation space: when that holds
+        ``prev_reward`` and the env does not, the env is wrapped in :class:`RewardObservationWrapper`
+        (with the previous action when the space has it)
     :param n_envs: number of copies
     :param env_kwargs: extra ``gymnasium.make`` kwargs for an env id (``split`` is set here)
     :param wrapper_class: applied to each env first (e.g. rl_zoo3's ``env_wrapper`` of the run)
     :param vec_normalize: the training run's ``VecNormalize`` (object or ``vecnormalize.pkl``
         path); its observation statistics are applied, frozen, rewards stay raw
+    :param task_id: pin every env to this task of ``split`` (sticky over resets); None samples a
+        task of the split at each reset
     """
     check_split(split)
+    if isinstance(observation_space, BaseAlgorithm):
+        observation_space = observation_space.observation_space
     if n_envs < 1:
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
     kwargs = dict(env_kwargs or {})
@@ -209,6 +231,8 @@ def make_eval_env(
             raise ValueError(f"the env factory made an env on split {actual!r}, but split {split!r} is being evaluated")
         if wrapper_class is not None:
             e = wrapper_class(e)
+        if not is_wrapped(e, Monitor):
+            e = Monitor(e)  # the env's own returns, below the reward wrapper (what evaluate_policy reports)
         if observation_space is not None and needs_reward_observation(observation_space) and not is_reward_informed(e):
             include_action = isinstance(observation_space, spaces.Dict) and ACTION_KEY in observation_space.spaces
             e = RewardObservationWrapper(e, include_action=include_action)
@@ -227,6 +251,8 @@ def make_eval_env(
         venv_norm.training = False  # frozen statistics
         venv_norm.norm_reward = False  # returns in the env's own units
         venv = venv_norm
+    if task_id is not None:
+        venv.env_method("pin_task", task_id)  # validates the index against the split
     return venv
 
 
@@ -405,8 +431,9 @@ def evaluate_splits(
 
 
 # ----------------------------------------------------------------------------- tables
-def _pm(mean: float, std: float) -> str:
-    return f"{mean:.1f} ± {std:.1f}"
+def _pm(mean: float, std: float, n: int | None = None) -> str:
+    """``mean ± std``; ``mean (n=1)`` for a single sample, whose std of 0 says nothing about spread."""
+    return f"{mean:.1f} (n=1)" if n == 1 else f"{mean:.1f} ± {std:.1f}"
 
 
 def format_results(results: Sequence[SplitResult]) -> str:
@@ -422,10 +449,11 @@ def format_results(results: Sequence[SplitResult]) -> str:
     for r in results:
         for t in r.tasks:
             few = [f"{v:.1f}" for v in t.few_shot_means] + [""] * (n_few - len(t.few_shot_means))
-            lines.append("| " + " | ".join([r.split, f"{t.task_id}: {t.name}", _pm(t.mean, t.std), *few]) + " |")
+            lines.append("| " + " | ".join([r.split, f"{t.task_id}: {t.name}", _pm(t.mean, t.std, len(t.zero_shot)), *few]) + " |")
     for r in results:
         few = [f"{v:.1f}" for v in r.few_shot_means] + [""] * (n_few - len(r.few_shot_means))
-        lines.append("| " + " | ".join([f"**{r.split}**", f"**all {len(r.tasks)} tasks**", f"**{_pm(r.mean, r.std)}**", *few]) + " |")
+        n_split = sum(len(t.zero_shot) for t in r.tasks)
+        lines.append("| " + " | ".join([f"**{r.split}**", f"**all {len(r.tasks)} tasks**", f"**{_pm(r.mean, r.std, n_split)}**", *few]) + " |")
     return "\n".join(lines)
 
 

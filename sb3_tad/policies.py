@@ -215,7 +215,8 @@ class TADPolicy(BasePolicy):
             got = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
             raise ValueError(
                 f"TAD's policy needs a Dict observation with the previous reward under {REWARD_KEY!r}, got {got}; "
-                "wrap evaluation envs with tad_envs.wrappers.RewardObservationWrapper (as TAD wraps its training env)"
+                "wrap evaluation envs with tad_envs.wrappers.RewardObservationWrapper (as TAD wraps its training env), "
+                "or make them in one call with sb3_tad.evaluation.make_eval_env(env_id, split, model, task_id=...)"
             )
 
     def _obs_plan(self) -> tuple[tuple[str, spaces.Space, bool, tuple[int, ...]], ...]:

@@ -231,3 +231,41 @@ def test_tad_is_evaluated_through_its_reward_observation():
     for t, v in zip(result.tasks, TEST_SPEEDS):
         worst = STEPS * min(reward(-1.0, v), reward(1.0, v))  # actions lie in [-1, 1]
         assert np.all(t.returns <= 0) and np.all(t.returns >= worst - 1e-4)
+
+
+def test_results_print_as_the_table_and_one_trial_reads_n1():
+    one = evaluate_task_distribution(ScriptedModel(0.0), toy, split="test", n_episodes=1)
+    text = str(one)
+    assert "array(" not in text and "SplitResult(" not in text
+    assert text.splitlines()[0] == "PointSpeedEnv, test split (deterministic actions)"
+    assert text.splitlines()[1:] == format_results([one]).splitlines()
+    # One trial per task: no "± 0.0", which would read as a measured spread of zero.
+    assert f"| test | 0: speed=0.3 | {STEPS * reward(0.0, 0.3):.1f} (n=1) |" in text
+    assert all("±" not in line for line in text.splitlines() if line.startswith("| test |"))
+    assert str(one.tasks[0]) == f"task 0 (speed=0.3): zero-shot return {STEPS * reward(0.0, 0.3):.1f} (n=1)"
+    two = evaluate_task_distribution(ScriptedModel(0.0), toy, split="test", n_episodes=2)
+    assert "(n=1)" not in str(two) and "± 0.0" in str(two)
+
+
+def test_make_eval_env_is_the_one_call_route_to_evaluate_policy():
+    import warnings
+
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_tad.evaluation import make_eval_env
+    from sb3_tad.tad import TAD
+
+    model = TAD("MultiInputPolicy", toy_train(), learning_starts=10, batch_size=2, seq_len=4, imagination_batch=4,
+                imagination_horizon=2, buffer_size=200, seed=0,
+                policy_kwargs={"deter_size": 8, "stoch_size": 4, "hidden_size": 8})
+    with pytest.raises(ValueError, match="RewardObservationWrapper.*make_eval_env"):
+        evaluate_policy(model, Monitor(toy_test()), n_eval_episodes=1)  # the bare env lacks the previous reward
+    env = make_eval_env(toy, "test", model, task_id=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # Monitor-wrapped: evaluate_policy has nothing to warn about
+        mean, _ = evaluate_policy(model, env, n_eval_episodes=2)
+    assert env.get_attr("task_id") == [2] and env.get_attr("split") == ["test"]
+    assert STEPS * min(reward(-1.0, 0.7), reward(1.0, 0.7)) - 1e-4 <= mean <= 0
+    with pytest.raises(ValueError, match="out of range"):
+        make_eval_env(toy, "test", model, task_id=9)
