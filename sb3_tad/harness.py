@@ -215,15 +215,18 @@ class TaskCurveCallback(BaseCallback):
         self._eval_envs.clear()
 
     def evaluate_and_checkpoint(self) -> None:
-        results = self.evaluate(self.job.eval_episodes)
-        point = {"timesteps": int(self.model.num_timesteps), "wall_time": time.time() - self._t0}
+        self.record_point(self.evaluate(self.job.eval_episodes), self.job.eval_episodes)
+        self.checkpoint()
+
+    def record_point(self, results: Mapping[str, Any], n_episodes: int) -> None:
+        """Append an evaluation (:meth:`evaluate`'s dicts, ``n_episodes`` trials per task) to the curve."""
+        point = {"timesteps": int(self.model.num_timesteps), "wall_time": time.time() - self._t0, "episodes": n_episodes}
         for split, r in results.items():
             point[split] = r["mean"]
             point[f"{split}_std"] = r["std"]
             point[f"{split}_tasks"] = [t["mean"] for t in r["tasks"]]
         with open(self.curve_path, "a") as f:
             f.write(json.dumps(point) + "\n")
-        self.checkpoint()
 
     def checkpoint(self) -> None:
         """Write a complete checkpoint folder, then point ``checkpoint.json`` at it (atomic), then drop the old one."""
@@ -359,9 +362,13 @@ def _run_job(job: Job) -> dict[str, Any]:
         model.learn(remaining, callback=[*manager.callbacks, callback], reset_num_timesteps=not trained_agent)
     else:
         callback.init_callback(model)
-    if not _read_curve(curve_path) or _read_curve(curve_path)[-1]["timesteps"] < model.num_timesteps:
-        callback.evaluate_and_checkpoint()  # the curve ends at the budget
     final = callback.evaluate(job.final_episodes, job.few_shot_episodes)
+    # The curve ends at the table's numbers: a point the callback took at the budget saw fewer trials
+    # (eval_episodes, not final_episodes) and, taken inside the last rollout, a model one update short.
+    points = [p for p in _read_curve(curve_path) if p["timesteps"] < model.num_timesteps]
+    curve_path.write_text("".join(json.dumps(p) + "\n" for p in points))
+    callback.record_point({split: final[split] for split in ("train", "test")}, job.final_episodes)
+    callback.checkpoint()
     # rl_zoo3's layout (zoo/<env_id>.zip next to zoo/<env_id>/config.yml and vecnormalize.pkl), so
     # sb3_tad.evaluation / sb3_tad.plots / rl_zoo3's enjoy load it with its wrapper and statistics.
     manager.save_trained_model(model)
@@ -601,7 +608,12 @@ def summarize(results: Sequence[Mapping[str, Any]], algos: Sequence[str], env_id
 
 
 def _cell(stat: Mapping[str, Any]) -> str:
-    return "n/a" if stat["mean"] is None else f"{stat['mean']:.1f} ± {stat['std']:.1f}"
+    """``mean ± std`` over seeds; ``mean (n=1)`` for one seed, whose std of 0 is no spread."""
+    if stat["mean"] is None:
+        return "n/a"
+    if len(stat.get("per_seed", ())) == 1:
+        return f"{stat['mean']:.1f} (n=1)"
+    return f"{stat['mean']:.1f} ± {stat['std']:.1f}"
 
 
 def markdown_table(summary: Mapping[str, Any]) -> str:
@@ -610,7 +622,8 @@ def markdown_table(summary: Mapping[str, Any]) -> str:
     head = ["distribution", *(f"{r['label']} train / test" for r in rows.values())]
     line = [summary["env_id"], *(f"{_cell(r['train'])} / {_cell(r['test'])}" for r in rows.values())]
     out = [
-        f"Zero-shot return after {summary['n_timesteps']} env steps, mean ± std over seeds (first episode in each task).",
+        f"Zero-shot return after {summary['n_timesteps']} env steps, mean ± std over seeds (n=1: one seed), first "
+        "episode in each task; the learning curves end at these numbers.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),

@@ -65,10 +65,13 @@ def test_tiny_grid_writes_table_json_and_png(tmp_path):
 
 
 def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
-    job = harness.Job("tad", 0, ENV_ID, 40, str(tmp_path), eval_freq=20, eval_episodes=1, final_episodes=1,
+    job = harness.Job("tad", 0, ENV_ID, 40, str(tmp_path), eval_freq=20, eval_episodes=1, final_episodes=2,
                       hyperparams=TINY["tad"], env_kwargs=EPISODE)
     first = harness.run_job(job)
     assert [p["timesteps"] for p in first["curve"]] == [0, 20, 40] and first["resumed_from"] == 0
+    # The curve ends at the final evaluation, the table's numbers (not at a point of fewer trials).
+    for split in ("train", "test"):
+        assert first["curve"][-1][split] == first["final"][split]["mean"]
     checkpoint = json.loads((job.dir / "checkpoint.json").read_text())
     assert checkpoint["timesteps"] == 40 and (job.dir / checkpoint["folder"] / "replay_buffer.pkl").is_file()
     # Simulate an interruption after the checkpoint at 40 steps: an unfinished job with a longer budget and
@@ -104,6 +107,14 @@ def test_markdown_table_layout_from_hand_made_numbers():
     table = harness.markdown_table(summary)
     assert "| TadCheetahSpeed-v0 | 15.0 ± 5.0 / 6.0 ± 2.0 |" in table  # population std over seeds
     assert "| TAD-CE | 15.0 ± 5.0 | 6.0 ± 2.0 | 2 | - |" in table
+
+
+def test_one_seed_reads_n1_not_a_zero_std():
+    final = {s: {"mean": v, "few_shot_means": []} for s, v in (("train", 12.5), ("test", 3.0))}
+    summary = harness.summarize([{"job": {"algo": "tad", "seed": 0}, "final": final}], ["tad"], "TadCheetahSpeed-v0", 1000)
+    table = harness.markdown_table(summary)
+    assert "| TadCheetahSpeed-v0 | 12.5 (n=1) / 3.0 (n=1) |" in table
+    assert "| TAD-CE | 12.5 (n=1) | 3.0 (n=1) | 1 | - |" in table and "± 0.0" not in table
 
 
 def test_jobs_run_seed_major_with_their_own_overrides():
