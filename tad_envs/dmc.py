@@ -44,6 +44,7 @@ name an id as ``"tad_envs:TadCheetahSpeed-v0"`` so that gymnasium imports it the
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -56,9 +57,17 @@ from tad_envs.rendering import check_rendering
 
 try:  # both mujoco and dm_control read MUJOCO_GL at import
     import mujoco
-    from dm_control.suite import acrobot, cartpole, cheetah, hopper, pendulum, walker
-    from dm_control.suite import base as suite_base
-    from dm_control.utils import rewards
+
+    with warnings.catch_warnings():
+        # Without MUJOCO_GL, dm_control initialises GLFW at import; on a machine without a display GLFW warns
+        # that DISPLAY is missing, on every run. State observations never render, and pixel envs raise a
+        # clear error from check_rendering, so only that one warning is silenced, only for this import.
+        warnings.filterwarnings("ignore", message=r".*The DISPLAY environment variable is missing")
+        from dm_control.suite import acrobot, cartpole, cheetah, hopper, pendulum, walker
+        from dm_control.suite import base as suite_base
+        from dm_control.utils import rewards
+
+    from tad_envs.mjcf import set_total_mass, split_total_mass
 except (ImportError, AttributeError, RuntimeError) as _exc:  # dm_control picks its GL backend at import
     import os as _os
 
@@ -118,7 +127,10 @@ class _Domain:
     def __init__(self, name: str) -> None:
         module = _SUITE_MODULES[name]
         self.name = name
-        self.physics = module.Physics.from_xml_string(*module.get_model_and_assets())
+        xml, assets = module.get_model_and_assets()
+        xml, total_mass = split_total_mass(xml)  # compile-time settotalmass is deprecated: the same, after compiling
+        self.physics = module.Physics.from_xml_string(xml, assets)
+        set_total_mass(self.physics.model.ptr, self.physics.data.ptr, total_mass)
         model = self.physics.model
         timestep = float(model.opt.timestep)
         self.n_sub_steps = max(1, round(_CONTROL_TIMESTEP.get(name, timestep) / timestep))

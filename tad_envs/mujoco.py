@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from functools import lru_cache
 from typing import Any
 
+import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
@@ -41,6 +42,7 @@ from gymnasium.envs.mujoco.humanoid_v5 import HumanoidEnv, mass_center
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 from tad_envs.core import Task, TaskDistribution, TaskDistributionEnv
+from tad_envs.mjcf import set_total_mass, split_total_mass
 
 __all__ = [
     "EPISODE_STEPS",
@@ -238,6 +240,22 @@ class MujocoTaskEnv(TaskDistributionEnv):
         super().close()
 
 
+class _HalfCheetahV5(HalfCheetahEnv):
+    """Gymnasium's Half-Cheetah-v5, compiled without the deprecated ``settotalmass`` (the same model; see
+    :mod:`tad_envs.mjcf`)."""
+
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        with open(self.fullpath) as f:
+            xml, total_mass = split_total_mass(f.read())
+        # The XML has no includes or mesh files, so compiling it from a string resolves nothing differently.
+        model = mujoco.MjModel.from_xml_string(xml)
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        data = mujoco.MjData(model)
+        set_total_mass(model, data, total_mass)
+        return model, data
+
+
 class _HalfCheetahTaskEnv(MujocoTaskEnv):
     """Half-Cheetah-v5 with ``ctrl_cost_weight=0.05``; subclasses turn ``v`` into a reward."""
 
@@ -250,7 +268,7 @@ class _HalfCheetahTaskEnv(MujocoTaskEnv):
         episode_steps: int,
         render_mode: str | None,
     ) -> None:
-        mujoco_env = HalfCheetahEnv(ctrl_cost_weight=HALF_CHEETAH_CTRL_COST, render_mode=render_mode)
+        mujoco_env = _HalfCheetahV5(ctrl_cost_weight=HALF_CHEETAH_CTRL_COST, render_mode=render_mode)
         super().__init__(mujoco_env, task_distribution, split, task, action_repeat, episode_steps, render_mode)
 
     def _forward_reward(self, velocity: float) -> float:

@@ -11,7 +11,9 @@ fails, dies from a signal or hangs, we raise a ``RuntimeError`` that names the f
 
 from __future__ import annotations
 
+import ctypes.util
 import os
+import re
 import subprocess
 import sys
 
@@ -38,6 +40,43 @@ print("ok", _render.BACKEND)
 """
 
 _passed: set[str] = set()
+
+
+_EXCEPTION_LINE = re.compile(r"^[A-Za-z_][\w.]*(Error|Exception|Exit|Interrupt)\b")
+
+
+def main_error(stderr: str) -> str:
+    """The exception that ended a Python process, from its stderr.
+
+    Tracebacks printed under an ``Exception ignored in ...`` header (atexit and ``__del__`` hooks that fail
+    while the interpreter shuts down, e.g. PyOpenGL's "cannot schedule new futures after shutdown") come
+    after the real error and are skipped.
+    """
+    lines = stderr.strip().splitlines()
+    error, ignored = None, False
+    for i, line in enumerate(lines):
+        if line.startswith("Exception ignored"):
+            ignored = True
+        elif line.startswith("Traceback (most recent call last)"):
+            ignored = i > 0 and lines[i - 1].startswith("Exception ignored")
+        elif not ignored and _EXCEPTION_LINE.match(line):
+            error = line
+    return error or (lines[-1] if lines else "(no output)")
+
+
+def missing_library(backend: str, error: str) -> str | None:
+    """A sentence naming the GL library that ``MUJOCO_GL=backend`` needs and the system lacks, else None."""
+    if backend == "osmesa" and ("OSMesa" in error or ctypes.util.find_library("OSMesa") is None):
+        return (
+            "MUJOCO_GL=osmesa needs libOSMesa (Mesa's off-screen software renderer), which was not found on this "
+            "machine: install it (Debian/Ubuntu: apt-get install libosmesa6; conda: mesalib) or use MUJOCO_GL=egl."
+        )
+    if backend == "egl" and ("EGL" in error and ctypes.util.find_library("EGL") is None):
+        return (
+            "MUJOCO_GL=egl needs libEGL, which was not found on this machine: install it "
+            "(Debian/Ubuntu: apt-get install libegl1) or use MUJOCO_GL=osmesa."
+        )
+    return None
 
 
 def _backend() -> str:
@@ -73,8 +112,11 @@ def check_rendering(timeout: float = 120.0) -> None:
             how = f"the test process was killed by signal {-result.returncode} (a crash in the GL driver)"
         else:
             how = f"the test process exited with status {result.returncode}"
-        last_error = (result.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise RuntimeError(f"MuJoCo cannot render with MUJOCO_GL={backend}: {how}, last error: {last_error!r}. {hint}")
+        error = main_error(result.stderr)
+        missing = missing_library(backend, error)
+        if missing is not None:
+            raise RuntimeError(f"MuJoCo cannot render: {missing} (the test process failed with {error!r})")
+        raise RuntimeError(f"MuJoCo cannot render with MUJOCO_GL={backend}: {how}, error: {error!r}. {hint}")
     child_backend = last_line[1]
     # dm_control picks its backend once, at import: if this process imported it under another
     # MUJOCO_GL than the one the child just rendered with, rendering here would still fail.

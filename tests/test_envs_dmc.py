@@ -540,3 +540,24 @@ def test_sb3_vec_envs():
         obs, *_ = venv.step(np.zeros((2, 6), np.float32))  # auto-reset happened
         assert obs.shape == (2, 17)
         venv.close()
+
+
+def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    out = {}
+    for name in dir(model):
+        value = getattr(model, name) if not name.startswith("_") else None
+        if isinstance(value, np.ndarray) and value.dtype.kind in "fiub":
+            out[name] = value
+    return out
+
+
+@pytest.mark.parametrize("domain", ["cheetah", "walker", "hopper"])
+def test_models_equal_dm_controls_compiled_with_settotalmass(domain):
+    # Our domains compile the suite XML without the deprecated compile-time settotalmass and set the total
+    # mass afterwards (mj_setTotalmass + mj_setConst): the compiled model must be the same, field for field.
+    module = dmc._SUITE_MODULES[domain]
+    reference = _model_arrays(module.Physics.from_xml_string(*module.get_model_and_assets()).model.ptr)
+    ours = _model_arrays(dmc._Domain(domain).model)
+    assert reference.keys() == ours.keys()
+    for name, value in reference.items():
+        np.testing.assert_array_equal(ours[name], value, err_msg=name)

@@ -274,3 +274,20 @@ def test_render_rgb_array_with_egl():
     out = subprocess.run([sys.executable, "-W", "ignore", "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split("\n")[0] == "(480, 480, 3) uint8 1"
+
+
+def test_half_cheetah_model_equals_gymnasiums_compiled_with_settotalmass():
+    # Compiled without the deprecated settotalmass, then mj_setTotalmass: the same model as Gymnasium's.
+    import numpy as np
+    from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
+
+    from tad_envs.mujoco import _HalfCheetahV5
+
+    reference, ours = HalfCheetahEnv().model, _HalfCheetahV5().model
+    compared = 0
+    for name in dir(reference):
+        value = getattr(reference, name) if not name.startswith("_") else None
+        if isinstance(value, np.ndarray) and value.dtype.kind in "fiub":
+            np.testing.assert_array_equal(getattr(ours, name), value, err_msg=name)
+            compared += 1
+    assert compared > 50

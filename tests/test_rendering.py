@@ -103,3 +103,54 @@ def test_pixels_render_with_egl():
         pytest.skip("EGL rendering is not available on this machine")
     assert result.returncode == 0, result.stderr[-2000:]
     assert "frame (64, 64, 3) uint8 1" in result.stdout
+
+
+# What PyOpenGL prints under MUJOCO_GL=osmesa without libOSMesa: the real error, then shutdown noise
+# from dm_control's context hooks, whose last line used to be the one reported.
+_NO_OSMESA_CHILD = """
+import atexit, sys
+def _free_at_exit():
+    raise RuntimeError("cannot schedule new futures after shutdown")
+atexit.register(_free_at_exit)
+class NullFunctionError(Exception):
+    pass
+NullFunctionError.__module__ = "OpenGL.error"
+raise NullFunctionError("Attempt to call an undefined function OSMesaCreateContextExt: the library it belongs to "
+                        "was not found on this machine. Check bool(OSMesaCreateContextExt) before calling.")
+"""
+
+
+def test_missing_osmesa_library_is_named(fresh_check):
+    fresh_check.setenv("MUJOCO_GL", "osmesa")
+    fresh_check.setattr(rendering, "_CHILD_SCRIPT", _NO_OSMESA_CHILD)
+    with pytest.raises(RuntimeError) as info:
+        rendering.check_rendering()
+    message = str(info.value)
+    assert "needs libOSMesa" in message and "apt-get install libosmesa6" in message and "MUJOCO_GL=egl" in message
+    assert "OSMesaCreateContextExt" in message and "cannot schedule new futures" not in message
+
+
+def test_main_error_skips_shutdown_tracebacks():
+    stderr = (
+        "Traceback (most recent call last):\n  File \"<string>\", line 3, in <module>\n"
+        "ValueError: the real one\n"
+        "Exception ignored in atexit callback: <function f at 0x1>\nTraceback (most recent call last):\n"
+        "  File \"x.py\", line 1, in f\nRuntimeError: cannot schedule new futures after shutdown\n"
+    )
+    assert rendering.main_error(stderr) == "ValueError: the real one"
+
+
+def test_making_envs_logs_no_deprecation_or_display_noise():
+    # No MUJOCO_GL and no DISPLAY: dm_control's GLFW display warning is silenced, and no model compiles with
+    # the deprecated settotalmass (dm_control's cheetah, Gymnasium's half cheetah).
+    code = (
+        "import gymnasium, tad_envs\n"
+        "for env_id in ('TadCheetahSpeed-v0', 'TadCheetahMix-v0', 'TadHalfCheetahVel-v0'):\n"
+        "    e = gymnasium.make(env_id); e.reset(seed=0); e.step(e.action_space.sample())\n"
+        "print('made')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run([sys.executable, "-W", "default", "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0 and "made" in result.stdout, result.stderr[-2000:]
+    output = result.stdout + result.stderr
+    assert "settotalmass" not in output and "DISPLAY" not in output, output[-2000:]
