@@ -9,7 +9,7 @@
 .dmc: &dmc  # 500 agent steps per episode (1000 control steps, action repeat 2)
   policy: MultiInputPolicy
   task_loss: ce
-  learning_starts: 2500          # 5 seed episodes (dreamer-pytorch: 5)
+  learning_starts: 2500          # 5 seed episodes (dreamer-pytorch: 5); -n must exceed it (TAD.learn warns)
   buffer_size: 300000            # paper-scale: 1e6
   batch_size: 16                 # sequences per update, split over tasks; paper-scale: 50
   seq_len: 32                    # paper-scale: 50
@@ -28,7 +28,7 @@
 .mujoco: &mujoco  # 200 steps per episode, action repeat 1
   policy: MultiInputPolicy
   task_loss: ce
-  learning_starts: 1000          # 5 seed episodes
+  learning_starts: 1000          # 5 seed episodes; -n must exceed it (TAD.learn warns)
   buffer_size: 300000            # paper-scale: 1e6
   batch_size: 16                 # sequences per update, split over tasks; paper-scale: 50
   seq_len: 32                    # paper-scale: 50

@@ -10,7 +10,7 @@
   policy: MultiInputPolicy
   task_loss: sc
   sc_temperature: 0.1           # the paper's
-  learning_starts: 2500          # 5 seed episodes (dreamer-pytorch: 5)
+  learning_starts: 2500          # 5 seed episodes (dreamer-pytorch: 5); -n must exceed it (TAD.learn warns)
   buffer_size: 300000            # paper-scale: 1e6
   batch_size: 16                 # sequences per update, split over tasks; paper-scale: 50
   seq_len: 32                    # paper-scale: 50
@@ -30,7 +30,7 @@
   policy: MultiInputPolicy
   task_loss: sc
   sc_temperature: 0.1           # the paper's
-  learning_starts: 1000          # 5 seed episodes
+  learning_starts: 1000          # 5 seed episodes; -n must exceed it (TAD.learn warns)
   buffer_size: 300000            # paper-scale: 1e6
   batch_size: 16                 # sequences per update, split over tasks; paper-scale: 50
   seq_len: 32                    # paper-scale: 50
