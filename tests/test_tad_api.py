@@ -409,3 +409,17 @@ def test_unlisted_pinned_task_trains_without_task_term_and_is_refused_with_one()
             TAD("MultiInputPolicy", ToySpeedEnv(task={"goal": 0.3}), task_loss=task_loss, **TINY)
     # A listed task pinned by its parameters is labelled: the task term accepts it.
     TAD("MultiInputPolicy", ToySpeedEnv(task={"goal": 0.5}), task_loss="ce", **TINY)
+
+
+def test_verbose_run_prints_the_torch_thread_count_once(capsys, monkeypatch):
+    import sb3_tad.tad as tad_module
+
+    monkeypatch.setattr(tad_module, "_THREADS_LOGGED", False)
+    model = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, verbose=1, **{**TINY, "learning_starts": 0})
+    model.learn(8)
+    model.learn(8)
+    out = capsys.readouterr().out
+    assert out.count(f"torch uses {th.get_num_threads()} CPU thread(s)") == 1 and "torch.set_num_threads" in out
+    monkeypatch.setattr(tad_module, "_THREADS_LOGGED", False)
+    Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, verbose=0, **{**TINY, "learning_starts": 0}).learn(8)
+    assert "torch uses" not in capsys.readouterr().out  # verbose=0 stays quiet
