@@ -75,9 +75,9 @@ def _check_policy_class(cls: type, path: pathlib.Path) -> None:
     try:
         saved_class = getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError):
-        saved_class = None
-    if isinstance(saved_class, type) and issubclass(saved_class, tuple(expected)):
-        return  # a subclass of one of this algorithm's policies
+        return  # not importable here: SB3's loader reports that itself
+    if not isinstance(saved_class, type) or issubclass(saved_class, tuple(expected)):
+        return  # a subclass of one of this algorithm's policies (or not a class: left to SB3)
     wanted = " or ".join(sorted({f"{p.__module__}.{p.__qualname__}" for p in expected}))
     raise ValueError(
         f"{str(path)!r} is a complete checkpoint of another algorithm, not of {cls.__name__}: it holds the policy "
