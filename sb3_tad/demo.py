@@ -15,6 +15,8 @@ import inspect
 import time
 from pathlib import Path
 
+import torch
+
 import tad_envs  # noqa: F401  (registers the suite)
 from sb3_tad.evaluation import evaluate_splits, format_results
 from sb3_tad.tad import TAD, Dreamer, DreamerWithReward
@@ -42,8 +44,15 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--episodes", type=int, default=1, help="evaluation episodes per task")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--threads", type=int, default=1,
+        help="torch threads (default 1: with more, a busy neighbour process slows training several-fold)",
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="where the model is saved")
     args = parser.parse_args(argv)
+    if args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
 
     from tad_envs.__main__ import main as list_suite
 
