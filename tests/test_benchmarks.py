@@ -144,3 +144,15 @@ def test_reward_shortcut_measures_the_fed_reward(tmp_path: Path) -> None:
     dreamer.learn(80)
     out = reward_shortcut.reward_shortcut(dreamer, n_sequences=8)
     assert "imagined_step" not in out and out["filtering"]["mse_true_input"] == out["filtering"]["mse_zeroed_input"]
+
+
+def test_threads_benchmark_runs_each_setting_in_its_own_process(tmp_path: Path) -> None:
+    from benchmarks import threads
+
+    out = tmp_path / "threads.json"
+    rows = threads.main(["--steps", "60", "--learning-starts", "20", "--threads", "1", "--out", str(out)])
+    assert [(r["threads"], r["loaded"]) for r in rows] == [(1, False), (1, True)]
+    assert all(r["updates"] > 0 and r["fps"] > 0 for r in rows)
+    assert json.loads(out.read_text())["rows"] == rows
+    table = out.with_suffix(".md").read_text()
+    assert "| none added | 1 |" in table and "| +1 busy-loop process | 1 |" in table
