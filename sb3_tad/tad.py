@@ -456,7 +456,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
                 f"start only after learning_starts={self.learning_starts} random-action steps, so it makes no update "
                 "(at most one where collection rounds up to train_freq); raise total_timesteps (zoo: -n) above "
                 "learning_starts or lower learning_starts",
-                stacklevel=3,
+                stacklevel=4,  # the caller of learn()
             )
         if self._last_carry is None or self._last_carry[0].shape[0] != self.n_envs:
             self._last_carry = self.policy.initial_state(self.n_envs)
