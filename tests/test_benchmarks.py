@@ -146,3 +146,15 @@ def test_reward_shortcut_action_sensitivity_tells_a_blind_model(tmp_path: Path) 
     out = reward_shortcut.reward_shortcut(dreamer, n_sequences=8)
     assert out["filtering"]["mse_true_input"] == out["filtering"]["mse_zeroed_input"]
     assert "rewarded" not in out["imagined_step"] and out["action_sensitivity"]["rewarded"]["grad_abs"] > 0
+
+
+def test_threads_benchmark_runs_each_setting_in_its_own_process(tmp_path: Path) -> None:
+    from benchmarks import threads
+
+    out = tmp_path / "threads.json"
+    rows = threads.main(["--steps", "60", "--learning-starts", "20", "--threads", "1", "--out", str(out)])
+    assert [(r["threads"], r["loaded"]) for r in rows] == [(1, False), (1, True)]
+    assert all(r["updates"] > 0 and r["fps"] > 0 for r in rows)
+    assert json.loads(out.read_text())["rows"] == rows
+    table = out.with_suffix(".md").read_text()
+    assert "| none added | 1 |" in table and "| +1 busy-loop process | 1 |" in table
