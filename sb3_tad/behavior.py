@@ -175,6 +175,8 @@ class Behavior(nn.Module):
     :param entropy_lr: learning rate of a learned coefficient (``actor_lr`` when None)
     :param optimizer_class: optimiser of the actor, the critic and the coefficient
     :param optimizer_kwargs: its extra arguments
+    :param reward_feedback_grad: let the actor's gradient through the rewards imagination feeds back to the GRU
+        (``reward_input="gru"``; see :meth:`sb3_tad.world_model.WorldModel.imagine`)
     """
 
     def __init__(
@@ -191,8 +193,10 @@ class Behavior(nn.Module):
         entropy_lr: float | None = None,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        reward_feedback_grad: bool = True,
     ) -> None:
         super().__init__()
+        self.reward_feedback_grad = bool(reward_feedback_grad)
         optimizer_kwargs = {"eps": 1e-5} if optimizer_kwargs is None else optimizer_kwargs
         self.actor = Actor(feat_dim, action_dim, hidden, actor_layers, dist=actor_dist)
         self.critic = mlp(feat_dim, 1, hidden, 2)
@@ -260,7 +264,10 @@ class Behavior(nn.Module):
         deter_size = world_model.rssm.deter_size
         world_model.requires_grad_(False)  # gradients flow through the dynamics into the actor, not into the model
         try:
-            imagined = world_model.imagine(feat[:, :deter_size], feat[:, deter_size:], start_reward[idx], self.actor, settings.horizon)
+            imagined = world_model.imagine(
+                feat[:, :deter_size], feat[:, deter_size:], start_reward[idx], self.actor, settings.horizon,
+                feedback_grad=self.reward_feedback_grad,
+            )  # fmt: skip
             traj, rewards = imagined.feats, imagined.rewards
             # Until a true termination has been seen, the continue head's target was always 1; using its imperfect
             # output would let negative-reward tasks "gain" by steering towards predicted termination.

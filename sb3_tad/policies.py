@@ -53,6 +53,7 @@ class TADPolicy(BasePolicy):
     :param actor_entropy: entropy weight, or ``"auto"`` / ``"auto_<init>"`` (:func:`sb3_tad.behavior.parse_entropy`)
     :param target_entropy: entropy target of a learned coefficient (``"auto"``: ``-action_dim``)
     :param entropy_lr: learning rate of a learned coefficient (``actor_lr`` when None)
+    :param reward_feedback_grad: the actor's gradient through the rewards imagination feeds back to the GRU
     :param deter_size: GRU state size (128: a CPU-friendly size; dreamer-pytorch uses 200)
     :param stoch_size: Gaussian latent size
     :param hidden_size: MLP width of the world model, actor and critic (dreamer-pytorch: 200)
@@ -93,6 +94,7 @@ class TADPolicy(BasePolicy):
         actor_entropy: float | str = 3e-4,
         target_entropy: float | str = "auto",
         entropy_lr: float | None = None,
+        reward_feedback_grad: bool = True,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}
@@ -126,6 +128,7 @@ class TADPolicy(BasePolicy):
         self.embed_size = embed_size
         self.actor_lr, self.critic_lr = actor_lr, critic_lr
         self.actor_entropy, self.target_entropy, self.entropy_lr = actor_entropy, target_entropy, entropy_lr
+        self.reward_feedback_grad = bool(reward_feedback_grad)
         self.action_dim = int(np.prod(action_space.shape))
         self._build(lr_schedule)
 
@@ -150,7 +153,7 @@ class TADPolicy(BasePolicy):
         self.behavior = Behavior(
             feat_dim, self.action_dim, self.hidden_size, self.actor_layers, self.actor_dist, self.actor_lr,
             self.critic_lr, self.actor_entropy, self.target_entropy, self.entropy_lr, self.optimizer_class,
-            self.optimizer_kwargs,
+            self.optimizer_kwargs, self.reward_feedback_grad,
         )  # fmt: skip
         self.wm_optimizer = self.optimizer_class(self.world_model.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
         # SB3 code that looks for `policy.optimizer` (e.g. learning-rate logging) finds the world model's.
@@ -184,6 +187,7 @@ class TADPolicy(BasePolicy):
             actor_entropy=self.actor_entropy,
             target_entropy=self.target_entropy,
             entropy_lr=self.entropy_lr,
+            reward_feedback_grad=self.reward_feedback_grad,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
             lr_schedule=self._dummy_schedule,

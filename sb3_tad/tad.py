@@ -403,6 +403,39 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         optimizers = [f"policy.behavior.{name}" for name in self.policy.behavior.optimizers()]
         return ["policy", "policy.wm_optimizer", *optimizers], []
 
+    # Checkpoints saved before behaviour learning had its own module (sb3_tad.behavior) name its parts directly on
+    # the policy; set_parameters renames them, so those files keep loading.
+    _LEGACY_POLICY_PREFIXES = ("actor.", "critic.", "critic_target.", "return_normalizer.")
+    _LEGACY_OPTIMIZERS = {
+        "policy.actor_optimizer": "policy.behavior.actor_optimizer",
+        "policy.critic_optimizer": "policy.behavior.critic_optimizer",
+        "entropy_coef_optimizer": "policy.behavior.entropy_optimizer",
+    }
+
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
+        """SB3's ``set_parameters``; also accepts the parameter names of checkpoints from before ``policy.behavior``."""
+        if isinstance(load_path_or_dict, dict) and "policy" in load_path_or_dict:
+            params = dict(load_path_or_dict)
+            params["policy"] = {
+                (f"behavior.{k}" if k.startswith(self._LEGACY_POLICY_PREFIXES) else k): v for k, v in params["policy"].items()
+            }
+            legacy = False
+            for old, new in self._LEGACY_OPTIMIZERS.items():
+                if old in params:
+                    params[new] = params.pop(old)
+                    legacy = True
+            coef = self.policy.behavior.log_entropy_coef
+            if legacy and coef is not None and "behavior.log_entropy_coef" not in params["policy"]:
+                # the old layout kept it outside the policy, in pytorch_variables, which SB3 loads next
+                params["policy"]["behavior.log_entropy_coef"] = coef.detach().clone()
+            load_path_or_dict = params
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+
+    @property
+    def log_entropy_coef(self) -> th.nn.Parameter | None:
+        """The learned entropy coefficient's log (``policy.behavior.log_entropy_coef``), None for a fixed weight."""
+        return self.policy.behavior.log_entropy_coef
+
     @classmethod
     def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
         """SB3's ``load``; with ``env``, also check that it has the task distribution the checkpoint trained on.

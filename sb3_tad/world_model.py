@@ -609,11 +609,14 @@ class WorldModel(nn.Module):
         actor: Callable[[th.Tensor], tuple[th.Tensor, th.Tensor]],
         horizon: int,
         noise: th.Tensor | None = None,
+        feedback_grad: bool = True,
     ) -> Imagination:
         """Roll the prior forward ``horizon`` steps from ``(deter, stoch)``, acting with ``actor(feat)``.
 
-        Gradients flow through the dynamics (and, for ``"gru"``, through the fed-back predicted rewards) into the
-        actions; freeze the model's parameters (``requires_grad_(False)``) to train an actor only.
+        Gradients flow through the dynamics (and, for ``"gru"`` with ``feedback_grad``, through the fed-back
+        predicted rewards) into the actions; freeze the model's parameters (``requires_grad_(False)``) to train an
+        actor only. ``feedback_grad=False`` feeds the GRU detached copies of the predictions (the returns keep
+        theirs): the actor then cannot steer the latent through the reward it makes the model predict.
 
         :param deter: ``(n, deter_size)`` start states (posterior, usually detached)
         :param stoch: ``(n, stoch_size)``
@@ -622,6 +625,7 @@ class WorldModel(nn.Module):
         :param actor: ``feat -> (action, log_prob)`` with shapes ``(n, A)`` and ``(n,)``
         :param horizon: imagined steps ``H >= 1``
         :param noise: ``(H, n, stoch_size)`` standard normal noise of the prior samples (drawn here when None)
+        :param feedback_grad: keep the gradient of the rewards fed back to the GRU (``"gru"`` only)
         """
         rssm = self.rssm
         n = deter.shape[0]
@@ -639,6 +643,7 @@ class WorldModel(nn.Module):
             if gru_route and not arrival:
                 fed = self.predict_reward(feats[-1])
                 rewards.append(fed)
+                fed = fed if feedback_grad else fed.detach()
             action, log_prob = actor(feats[-1])
             if gru_route:
                 reward_inputs.append(fed)
@@ -649,6 +654,7 @@ class WorldModel(nn.Module):
             if gru_route and arrival:
                 fed = self.predict_reward(feats[-1])
                 rewards.append(fed)
+                fed = fed if feedback_grad else fed.detach()
         traj = th.stack(feats)  # (H + 1, n, F): one stack, not a concatenation per step
         if gru_route:
             reward_seq = th.stack(rewards)

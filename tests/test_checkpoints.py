@@ -8,6 +8,7 @@ from stable_baselines3.common import save_util
 from toy_envs import ToySpeedEnv
 
 from sb3_tad import TAD
+from tad_envs.wrappers import RewardObservationWrapper
 
 TINY = dict(
     learning_starts=30,
@@ -111,3 +112,43 @@ def test_checkpoint_refuses_an_env_of_another_task_distribution(tmp_path):
     del old._task_signature, old._env_id
     old.save(tmp_path / "old.zip")
     TAD.load(tmp_path / "old.zip", env=gym.make("TadCheetahMix-v0"))
+
+
+def test_checkpoints_from_before_the_behavior_module_load(tmp_path):
+    """A zip whose actor, critics and their optimisers sit directly on the policy (``policy.actor.*``,
+    ``policy.actor_optimizer.pth``: the layout before ``policy.behavior``) loads and acts like the model it saved."""
+    import io
+    import zipfile
+
+    import torch as th
+
+    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", **TINY)
+    m.learn(60)
+    m.save(tmp_path / "new.zip")
+    legacy = tmp_path / "legacy.zip"
+    renames = {"policy.behavior.actor_optimizer.pth": "policy.actor_optimizer.pth",
+               "policy.behavior.critic_optimizer.pth": "policy.critic_optimizer.pth",
+               "policy.behavior.entropy_optimizer.pth": "entropy_coef_optimizer.pth"}  # fmt: skip
+    with zipfile.ZipFile(tmp_path / "new.zip") as src, zipfile.ZipFile(legacy, "w") as dst:
+        for name in src.namelist():
+            raw = src.read(name)
+            if name == "policy.pth":
+                state = th.load(io.BytesIO(raw), weights_only=False)
+                coef = state.pop("behavior.log_entropy_coef")
+                state = {k.removeprefix("behavior."): v for k, v in state.items()}
+                buf = io.BytesIO()
+                th.save(state, buf)
+                raw = buf.getvalue()
+                buf = io.BytesIO()
+                th.save({"log_entropy_coef": coef.detach().clone()}, buf)
+                dst.writestr("pytorch_variables.pth", buf.getvalue())
+            if name != "pytorch_variables.pth":
+                dst.writestr(renames.get(name, name), raw)
+    loaded = TAD.load(legacy)
+    obs = {k: np.asarray(v, dtype=np.float32)[None] for k, v in RewardObservationWrapper(ToySpeedEnv()).reset(seed=1)[0].items()}
+    for deterministic in (True,):
+        want, _ = m.predict(obs, deterministic=deterministic)
+        got, _ = loaded.predict(obs, deterministic=deterministic)
+        np.testing.assert_array_equal(got, want)
+    assert loaded.log_entropy_coef is not None and float(loaded.log_entropy_coef) == float(m.log_entropy_coef)
+    assert loaded.policy.behavior.entropy_optimizer.state_dict()["state"]

@@ -182,3 +182,21 @@ def test_tad_imagines_from_the_start_rows_reward(reward_input, reward_target):
     assert bool(match.any(1).all()), "every start state is a posterior state of the batch"
     idx = match.float().argmax(1)
     th.testing.assert_close(seen["start_reward"], rows[idx].float())
+
+
+@pytest.mark.parametrize("reward_target", ["arrival", "next"])
+def test_detached_feedback_cuts_only_the_gru_path(reward_target):
+    """feedback_grad=False: the rewards fed to the GRU carry no gradient, the returns' rewards keep theirs."""
+    wm = _model("gru", reward_target)
+    g = th.Generator().manual_seed(0)
+    n = 4
+    deter, stoch = th.randn(n, 8, generator=g), th.randn(n, 4, generator=g)
+    weight = (th.randn(wm.feat_dim, A, generator=g) * 0.3).requires_grad_(True)
+
+    def actor(feat):
+        return th.tanh(feat @ weight), th.zeros(feat.shape[0])
+
+    out = wm.imagine(deter, stoch, th.rand(n, generator=g), actor, H, noise=th.zeros(H, n, 4), feedback_grad=False)
+    assert out.reward_inputs is not None and not out.reward_inputs.requires_grad
+    (grad,) = th.autograd.grad(out.rewards[-1].sum(), weight)
+    assert float(grad.abs().sum()) > 0
