@@ -193,7 +193,7 @@ class Behavior(nn.Module):
         entropy_lr: float | None = None,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
-        reward_feedback_grad: bool = True,
+        reward_feedback_grad: bool = False,
     ) -> None:
         super().__init__()
         self.reward_feedback_grad = bool(reward_feedback_grad)

@@ -94,7 +94,7 @@ class TADPolicy(BasePolicy):
         actor_entropy: float | str = 3e-4,
         target_entropy: float | str = "auto",
         entropy_lr: float | None = None,
-        reward_feedback_grad: bool = True,
+        reward_feedback_grad: bool = False,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}

@@ -23,10 +23,10 @@ Reward timing (``reward_target``), the same for both routes; the reward head nev
 With ``"arrival"`` the policy acts on the reward one step late; with ``"next"`` it acts on the latest reward but the
 head predicts a reward whose action it has not seen yet (the data policy's next action).
 
-In imagination (:meth:`WorldModel.imagine`) the ``"gru"`` route feeds back the head's own predictions, *with* their
-gradient: an imagined reward then depends on earlier actions through every later GRU input, as the model says it
-does. A head that leans on its reward input (rewards are autocorrelated) would otherwise pass the actor almost no
-gradient: with the input detached, only the one-step change of a predicted reward would depend on the action.
+In imagination (:meth:`WorldModel.imagine`) the ``"gru"`` route feeds the GRU the head's own predictions, detached
+by default (``feedback_grad``): the returns keep the predictions' gradient, but the actor cannot steer the latent
+through the reward it makes the model predict. With that path open, the actor learned to drive imagined latents to
+where the critic overestimates (``benchmarks/behavior_probe.py``; numbers in ``benchmarks/README.md``).
 
 The observation's ``"prev_reward"`` and ``"prev_action"`` keys are never encoded: the reward reaches the
 model only through the route chosen above, and the action is already an RSSM input.
@@ -609,7 +609,7 @@ class WorldModel(nn.Module):
         actor: Callable[[th.Tensor], tuple[th.Tensor, th.Tensor]],
         horizon: int,
         noise: th.Tensor | None = None,
-        feedback_grad: bool = True,
+        feedback_grad: bool = False,
     ) -> Imagination:
         """Roll the prior forward ``horizon`` steps from ``(deter, stoch)``, acting with ``actor(feat)``.
 

@@ -82,7 +82,7 @@ def test_reward_head_never_sees_its_own_target(reward_input, reward_target):
     th.testing.assert_close(loss, expected)
 
 
-def _imagine(wm: WorldModel, seed: int = 0):
+def _imagine(wm: WorldModel, seed: int = 0, feedback_grad: bool = False):
     """Imagine H steps from random starts with a Gaussian linear actor; records the actor's actions and the reward
     tensors handed to each RSSM step."""
     g = th.Generator().manual_seed(seed)
@@ -105,7 +105,7 @@ def _imagine(wm: WorldModel, seed: int = 0):
 
     wm.rssm.img_step = img_step  # type: ignore[method-assign]
     try:
-        out = wm.imagine(deter, stoch, start_reward, actor, H, noise=th.zeros(H, n, wm.rssm.stoch_size))
+        out = wm.imagine(deter, stoch, start_reward, actor, H, noise=th.zeros(H, n, wm.rssm.stoch_size), feedback_grad=feedback_grad)
     finally:
         del wm.rssm.img_step
     return out, start_reward, actions, fed
@@ -141,11 +141,11 @@ def test_actor_gradient_reaches_earlier_actions_through_the_dynamics(reward_inpu
 
 
 @pytest.mark.parametrize("reward_target", ["arrival", "next"])
-def test_fed_back_rewards_keep_their_gradient(reward_target):
-    """With reward_input="gru" the reward fed to step k (k >= 1) is the head's output with its graph, so it depends on
-    the first action; fails if the fed-back prediction is detached."""
+def test_fed_back_rewards_keep_their_gradient_when_asked(reward_target):
+    """With reward_input="gru" and feedback_grad=True the reward fed to step k (k >= 1) is the head's output with its
+    graph, so it depends on the first action; fails if the fed-back prediction is detached anyway."""
     wm = _model("gru", reward_target)
-    _, _, actions, fed = _imagine(wm)
+    _, _, actions, fed = _imagine(wm, feedback_grad=True)
     for k in range(1, H):
         (g,) = th.autograd.grad(fed[k].sum(), actions[0], retain_graph=True, allow_unused=True)
         assert g is not None and float(g.abs().sum()) > 0, f"the reward fed to step {k} has no gradient to the first action"
@@ -186,7 +186,9 @@ def test_tad_imagines_from_the_start_rows_reward(reward_input, reward_target):
 
 @pytest.mark.parametrize("reward_target", ["arrival", "next"])
 def test_detached_feedback_cuts_only_the_gru_path(reward_target):
-    """feedback_grad=False: the rewards fed to the GRU carry no gradient, the returns' rewards keep theirs."""
+    """By default (feedback_grad=False) the rewards fed to the GRU carry no gradient, the returns' rewards keep theirs;
+    and TAD's default behaviour learner asks for that."""
+    assert TAD("MultiInputPolicy", ToySpeedEnv(), learning_starts=10).policy.behavior.reward_feedback_grad is False
     wm = _model("gru", reward_target)
     g = th.Generator().manual_seed(0)
     n = 4
@@ -196,7 +198,7 @@ def test_detached_feedback_cuts_only_the_gru_path(reward_target):
     def actor(feat):
         return th.tanh(feat @ weight), th.zeros(feat.shape[0])
 
-    out = wm.imagine(deter, stoch, th.rand(n, generator=g), actor, H, noise=th.zeros(H, n, 4), feedback_grad=False)
+    out = wm.imagine(deter, stoch, th.rand(n, generator=g), actor, H, noise=th.zeros(H, n, 4))  # the default
     assert out.reward_inputs is not None and not out.reward_inputs.requires_grad
     (grad,) = th.autograd.grad(out.rewards[-1].sum(), weight)
     assert float(grad.abs().sum()) > 0
