@@ -84,6 +84,7 @@ VARIANTS: dict[str, Variant] = {
         note="dreamer-pytorch's actor and collection noise",
     ),
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
+    "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
     "tad_noise": Variant("tad", {"exploration_noise": 0.3}, note="collection noise 0.3"),
     "tad_authors_loss": Variant(
         "tad", {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5, "task_loss_weight": 0.25},
