@@ -16,7 +16,7 @@ $(VENV)/.installed: setup.cfg pyproject.toml
 	touch $@
 
 demo: venv
-	$(PY) -m sb3_tad.demo
+	$(PY) -m sb3_tad.experiments.demo
 
 test: venv
 	$(PY) -m pytest -m "not slow" -q

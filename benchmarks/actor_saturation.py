@@ -23,7 +23,7 @@ import torch as th
 
 import tad_envs  # noqa: F401  (registers the ids)
 from sb3_tad import TAD
-from sb3_tad.plots import latent_from_state
+from sb3_tad.experiments.plots import latent_from_state
 from tad_envs.wrappers import RewardObservationWrapper
 
 

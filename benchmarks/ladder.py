@@ -1,7 +1,7 @@
 """The learning ladder: short, seeded learning checks that decide TAD's defaults, each beside SB3's SAC.
 
 Each rung is one env (optionally pinned to one task) and a budget; each variant is a zoo algorithm with
-hyperparameter overrides. A (rung, variant) pair is a grid of :mod:`sb3_tad.harness` jobs (one per seed), so every
+hyperparameter overrides. A (rung, variant) pair is a grid of :mod:`sb3_tad.experiments.grid` jobs (one per seed), so every
 job checkpoints each ``eval_freq`` steps and a rerun of the same command resumes where it stopped. The table
 (``ladder.json`` and ``ladder.md``) is rebuilt from whatever jobs have finished.
 
@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_tad.harness import _run_local, make_jobs
+from sb3_tad.experiments.grid import _run_local, make_jobs
 
 
 @dataclass(frozen=True)

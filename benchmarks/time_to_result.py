@@ -2,7 +2,7 @@
 
 For each seed: train :class:`sb3_tad.TAD` on ``TadCheetahSpeed-v0`` (state) in chunks of ``--eval-every`` env steps,
 after each chunk evaluate zero-shot on every task of the *test* split
-(:func:`sb3_tad.evaluation.evaluate_task_distribution`, the split's mean of per-task means), append one JSON line to
+(:func:`sb3_tad.experiments.evaluation.evaluate_task_distribution`, the split's mean of per-task means), append one JSON line to
 ``<out-dir>/seed<k>/progress.jsonl`` and checkpoint the model, its replay buffer and the run's clock atomically
 (write to a temporary file, then ``os.replace``). Rerunning the same command resumes each unfinished seed from its
 checkpoint; a finished seed (target reached or budget spent) is skipped.
@@ -36,7 +36,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import tad_envs  # noqa: F401  (registers the ids)
 from sb3_tad import TAD
-from sb3_tad.evaluation import evaluate_task_distribution
+from sb3_tad.checkpoints import atomic_write_json
+from sb3_tad.experiments.evaluation import evaluate_task_distribution
 
 SCHEMA_VERSION = 1
 
@@ -55,17 +56,8 @@ class StopAtDeadline(BaseCallback):
         return time.perf_counter() < self.deadline
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _atomic_json(path: Path, obj: Any) -> None:
-    _atomic_write_bytes(path, json.dumps(obj, indent=2).encode())
+    atomic_write_json(path, obj, indent=2)
 
 
 def _checkpoint(model: TAD, run_dir: Path, state: dict[str, Any]) -> None:

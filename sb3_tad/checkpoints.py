@@ -11,6 +11,7 @@ before SB3's loader tries to build it.
 from __future__ import annotations
 
 import base64
+import contextlib
 import importlib
 import io
 import json
@@ -19,6 +20,7 @@ import pathlib
 import pickle
 import pickletools
 import zipfile
+from collections.abc import Iterator
 from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -86,21 +88,35 @@ def _check_policy_class(cls: type, path: pathlib.Path) -> None:
     )
 
 
+@contextlib.contextmanager
+def atomic_path(target: str | os.PathLike) -> Iterator[pathlib.Path]:
+    """A temporary sibling path of ``target`` to write; moved over ``target`` (``os.replace``: atomic on POSIX and
+    Windows) when the block succeeds, removed when it raises. Readers see the old file or the new one, never half."""
+    target = pathlib.Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def atomic_write_json(path: str | os.PathLike, data: Any, indent: int | None = 1) -> None:
+    """``json.dumps(data)`` written to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=indent))
+
+
 class AtomicCheckpointMixin:
     """Mix into an SB3 algorithm (before the algorithm class) for atomic saves and clear load errors."""
 
     def save(self, path: str | os.PathLike | io.BufferedIOBase, *args: Any, **kwargs: Any) -> None:
         if isinstance(path, io.BufferedIOBase):
             return super().save(path, *args, **kwargs)  # type: ignore[misc]
-        target = _zip_path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-        try:
+        with atomic_path(_zip_path(path)) as tmp:  # its ".tmp" suffix keeps SB3 from appending ".zip"
             super().save(tmp, *args, **kwargs)  # type: ignore[misc]
-            os.replace(tmp, target)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
 
     @classmethod
     def load(cls, path: str | os.PathLike | io.BufferedIOBase, *args: Any, **kwargs: Any) -> BaseAlgorithm:

@@ -211,7 +211,7 @@ class TADPolicy(BasePolicy):
             raise ValueError(
                 f"TAD's policy needs a Dict observation with the previous reward under {REWARD_KEY!r}, got {got}; "
                 "wrap evaluation envs with tad_envs.wrappers.RewardObservationWrapper (as TAD wraps its training env), "
-                "or make them in one call with sb3_tad.evaluation.make_eval_env(env_id, split, model, task_id=...)"
+                "or make them in one call with sb3_tad.experiments.evaluation.make_eval_env(env_id, split, model, task_id=...)"
             )
 
     def _obs_plan(self) -> tuple[tuple[str, spaces.Space, bool, tuple[int, ...]], ...]:

@@ -7,7 +7,8 @@ import inspect
 import pytest
 import torch
 
-from sb3_tad import TAD, demo
+from sb3_tad import TAD
+from sb3_tad.experiments import demo
 
 
 def test_demo_learning_starts_is_tads_default():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from sb3_tad.evaluation import SplitResult, evaluate_splits, evaluate_task_distribution, format_results, main
+from sb3_tad.experiments.evaluation import SplitResult, evaluate_splits, evaluate_task_distribution, format_results, main
 from tad_envs.core import Task, TaskDistribution, TaskDistributionEnv
 from tad_envs.wrappers import REWARD_KEY
 
@@ -253,7 +253,7 @@ def test_make_eval_env_is_the_one_call_route_to_evaluate_policy():
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
-    from sb3_tad.evaluation import make_eval_env
+    from sb3_tad.experiments.evaluation import make_eval_env
     from sb3_tad.tad import TAD
 
     model = TAD("MultiInputPolicy", toy_train(), learning_starts=10, batch_size=2, seq_len=4, imagination_batch=4,

@@ -1,4 +1,4 @@
-"""The comparison harness (tiny grid, resume, table) and the figures of sb3_tad.plots."""
+"""The comparison harness (tiny grid, resume, table) and the figures of sb3_tad.experiments.plots."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3 import SAC
 from test_evaluation import TEST_SPEEDS, PixelPointSpeedEnv, PointSpeedEnv  # the toy task distribution
 
-from sb3_tad import harness, plots
+from sb3_tad.experiments import grid, jobs, plots, report
 
 ENV_ID = "TadPendulumAngle-v0"
 EPISODE = {"episode_steps": 20}  # 10 agent steps at action repeat 2
@@ -37,7 +37,7 @@ def _is_png(path: Path) -> bool:
 # ----------------------------------------------------------------------------- the grid
 def test_tiny_grid_writes_table_json_and_png(tmp_path):
     lines: list[str] = []
-    summary = harness.run_grid(
+    summary = grid.run_grid(
         ["sac", "ppo"], [0, 1], ENV_ID, 64, tmp_path, max_workers=2, hyperparams={a: TINY[a] for a in ("sac", "ppo")}, eval_freq=32,
         eval_episodes=1, final_episodes=1, env_kwargs=EPISODE, status_every=1.0, log=lines.append,
     )
@@ -59,15 +59,15 @@ def test_tiny_grid_writes_table_json_and_png(tmp_path):
 
     # Rerunning skips every finished job and rewrites identical numbers.
     lines.clear()
-    again = harness.run_grid(["sac", "ppo"], [0, 1], ENV_ID, 64, tmp_path, hyperparams={a: TINY[a] for a in ("sac", "ppo")}, eval_freq=32,
+    again = grid.run_grid(["sac", "ppo"], [0, 1], ENV_ID, 64, tmp_path, hyperparams={a: TINY[a] for a in ("sac", "ppo")}, eval_freq=32,
                              eval_episodes=1, final_episodes=1, env_kwargs=EPISODE, log=lines.append)
     assert "(4 already finished)" in lines[0] and again == summary
 
 
 def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
-    job = harness.Job("tad", 0, ENV_ID, 40, str(tmp_path), eval_freq=20, eval_episodes=1, final_episodes=2,
+    job = jobs.Job("tad", 0, ENV_ID, 40, str(tmp_path), eval_freq=20, eval_episodes=1, final_episodes=2,
                       hyperparams=TINY["tad"], env_kwargs=EPISODE)
-    first = harness.run_job(job)
+    first = jobs.run_job(job)
     assert [p["timesteps"] for p in first["curve"]] == [0, 20, 40] and first["resumed_from"] == 0
     # The curve ends at the final evaluation, the table's numbers (not at a point of fewer trials).
     for split in ("train", "test"):
@@ -80,18 +80,18 @@ def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
     with open(job.dir / "curve.jsonl", "a") as f:
         f.write(json.dumps({"timesteps": 50, "train": 0.0, "test": 0.0}) + "\n")
     longer = dataclasses.replace(job, n_timesteps=80)
-    second = harness.run_job(longer)
+    second = jobs.run_job(longer)
     assert second["resumed_from"] == 40 and second["timesteps"] == 80
     assert [p["timesteps"] for p in second["curve"]] == [0, 20, 40, 60, 80]
     assert len([p for p in (job.dir).iterdir() if p.name.startswith("ckpt_")]) == 1  # older checkpoints removed
     # The final model is saved in rl_zoo3's layout, so the figures (and enjoy) load it with its wrapper.
-    written = harness.write_figures([second], tmp_path, EPISODE)
+    written = report.write_figures([second], tmp_path, EPISODE)
     assert [p.name for p in written] == ["latents_tad.png"] and _is_png(written[0])  # Pendulum: no speed figure
 
 
 def test_failed_job_is_reported_not_fatal(tmp_path):
     bad = {"sac": {"learning_starts": 20, "buffer_size": 500, "not_an_argument": 1}}
-    summary = harness.run_grid(["sac"], [0], ENV_ID, 20, tmp_path, max_workers=1, hyperparams=bad, eval_freq=20,
+    summary = grid.run_grid(["sac"], [0], ENV_ID, 20, tmp_path, max_workers=1, hyperparams=bad, eval_freq=20,
                                env_kwargs=EPISODE, log=lambda _: None)
     assert summary["algorithms"]["sac"]["failed_seeds"] == [0]
     assert "not_an_argument" in (tmp_path / "jobs" / "sac_s0" / "error.txt").read_text()
@@ -103,59 +103,59 @@ def test_markdown_table_layout_from_hand_made_numbers():
     for seed, (train, test) in enumerate([(10.0, 4.0), (20.0, 8.0)]):
         final = {s: {"mean": v, "few_shot_means": []} for s, v in (("train", train), ("test", test))}
         results.append({"job": {"algo": "tad", "seed": seed}, "final": final})
-    summary = harness.summarize(results, ["tad"], "TadCheetahSpeed-v0", 1000)
-    table = harness.markdown_table(summary)
+    summary = report.summarize(results, ["tad"], "TadCheetahSpeed-v0", 1000)
+    table = report.markdown_table(summary)
     assert "| TadCheetahSpeed-v0 | 15.0 ± 5.0 / 6.0 ± 2.0 |" in table  # population std over seeds
     assert "| TAD-CE | 15.0 ± 5.0 | 6.0 ± 2.0 | 2 | - |" in table
 
 
 def test_one_seed_reads_n1_not_a_zero_std():
     final = {s: {"mean": v, "few_shot_means": []} for s, v in (("train", 12.5), ("test", 3.0))}
-    summary = harness.summarize([{"job": {"algo": "tad", "seed": 0}, "final": final}], ["tad"], "TadCheetahSpeed-v0", 1000)
-    table = harness.markdown_table(summary)
+    summary = report.summarize([{"job": {"algo": "tad", "seed": 0}, "final": final}], ["tad"], "TadCheetahSpeed-v0", 1000)
+    table = report.markdown_table(summary)
     assert "| TadCheetahSpeed-v0 | 12.5 (n=1) / 3.0 (n=1) |" in table
     assert "| TAD-CE | 12.5 (n=1) | 3.0 (n=1) | 1 | - |" in table and "± 0.0" not in table
 
 
 def test_jobs_run_seed_major_with_their_own_overrides():
-    jobs = harness.make_jobs(["tad", "sac"], [0, 1], ENV_ID, 10, "out", hyperparams={"*": {"gamma": 0.9}, "sac": {"tau": 0.01}})
+    jobs = grid.make_jobs(["tad", "sac"], [0, 1], ENV_ID, 10, "out", hyperparams={"*": {"gamma": 0.9}, "sac": {"tau": 0.01}})
     assert [j.name for j in jobs] == ["tad_s0", "sac_s0", "tad_s1", "sac_s1"]  # a stopped grid keeps comparable seeds
     assert jobs[0].hyperparams == {"gamma": 0.9} and jobs[1].hyperparams == {"gamma": 0.9, "tau": 0.01}
 
 
 def test_threads_flag_is_checked(capsys):
     with pytest.raises(SystemExit):
-        harness.main(["--env", ENV_ID, "--algos", "sac", "-n", "10", "--out", "out", "--threads", "0"])
+        grid.main(["--env", ENV_ID, "--algos", "sac", "-n", "10", "--out", "out", "--threads", "0"])
     assert "--threads must be >= 1" in capsys.readouterr().err
 
 
 def test_grid_inputs_are_checked():
     with pytest.raises(ValueError, match="unknown algorithm"):
-        harness.make_jobs(["sacc"], [0], ENV_ID, 10, "out")
+        grid.make_jobs(["sacc"], [0], ENV_ID, 10, "out")
     with pytest.raises(ValueError, match="duplicate"):
-        harness.make_jobs(["sac"], [0, 0], ENV_ID, 10, "out")
+        grid.make_jobs(["sac"], [0, 0], ENV_ID, 10, "out")
     with pytest.raises(ValueError, match="not in the grid"):
-        harness.make_jobs(["sac"], [0], ENV_ID, 10, "out", hyperparams={"ppo": {"n_steps": 8}})
+        grid.make_jobs(["sac"], [0], ENV_ID, 10, "out", hyperparams={"ppo": {"n_steps": 8}})
     with pytest.raises(ValueError, match="max_workers must be >= 1"):
-        harness.run_grid(["sac"], [0], ENV_ID, 10, "out", max_workers=0)
+        grid.run_grid(["sac"], [0], ENV_ID, 10, "out", max_workers=0)
     with pytest.raises(ValueError, match="unknown backend"):
-        harness.run_grid(["sac"], [0], ENV_ID, 10, "out", backend="slurm")
-    assert harness._parse_overrides(["batch_size:64", "tad.seq_len:8", "policy:MlpPolicy"]) == {
+        grid.run_grid(["sac"], [0], ENV_ID, 10, "out", backend="slurm")
+    assert grid._parse_overrides(["batch_size:64", "tad.seq_len:8", "policy:MlpPolicy"]) == {
         "*": {"batch_size": 64, "policy": "MlpPolicy"}, "tad": {"seq_len": 8}}
     with pytest.raises(ValueError, match="key:value"):
-        harness._parse_overrides(["batch_size=64"])
+        grid._parse_overrides(["batch_size=64"])
 
 
 def test_ray_backend_without_ray_says_how_to_install_it(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     with pytest.raises(ImportError, match=r'pip install "ray\[default\]"'):
-        harness.run_grid(["sac"], [0], ENV_ID, 10, tmp_path, backend="ray", log=lambda _: None)
+        grid.run_grid(["sac"], [0], ENV_ID, 10, tmp_path, backend="ray", log=lambda _: None)
 
 
 @pytest.mark.slow
 def test_ray_backend_runs_the_grid_locally(tmp_path):
     pytest.importorskip("ray")
-    summary = harness.run_grid(["sac"], [0, 1], ENV_ID, 40, tmp_path, backend="ray", hyperparams={"sac": TINY["sac"]}, eval_freq=20,
+    summary = grid.run_grid(["sac"], [0, 1], ENV_ID, 40, tmp_path, backend="ray", hyperparams={"sac": TINY["sac"]}, eval_freq=20,
                                final_episodes=1, env_kwargs=EPISODE, log=lambda _: None)
     assert len(summary["algorithms"]["sac"]["seeds"]) == 2 and _is_png(tmp_path / "learning_curves.png")
 

@@ -9,7 +9,7 @@ import torch as th
 from gymnasium import spaces
 from torch.nn import functional as F
 
-from sb3_tad.imagination import lambda_return
+from sb3_tad.behavior import lambda_return
 from sb3_tad.policies import TADPolicy
 from sb3_tad.world_model import WorldModel, symexp, symlog
 

@@ -264,8 +264,8 @@ import json  # noqa: E402
 import gymnasium as gym  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from sb3_tad.tdr import main as tdr_main  # noqa: E402
-from sb3_tad.tdr_estimate import (  # noqa: E402
+from sb3_tad.tdr.__main__ import main as tdr_main  # noqa: E402
+from sb3_tad.tdr.estimate import (  # noqa: E402
     PinTaskWrapper,
     TDREstimate,
     bootstrap_mean_ci,

@@ -7,7 +7,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_tad.imagination import ReturnNormalizer, lambda_return
+from sb3_tad.behavior import ReturnNormalizer, lambda_return
 from sb3_tad.world_model import RSSM, WorldModel, gaussian_kl, observation_layout, symexp, symlog
 
 B, T, A, E = 3, 6, 2, 5

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 import tad_envs
-from sb3_tad import zoo
+from sb3_tad.experiments import zoo
 
 FAST_ID = "TadPendulumAngle-v0"
 MUJOCO_ID = "TadHalfCheetahFwdBack-v0"

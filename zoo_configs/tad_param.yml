@@ -1,6 +1,6 @@
 # TAD-Param (TAD-Continuous): regress the task-parameter vector (info['task_vector']).
 # rl_zoo3 hyperparameters for every id of the tad_envs suite.
-#   python -m sb3_tad.zoo train --algo tad_param --env TadCheetahSpeed-v0 --seed 0
+#   python -m sb3_tad.experiments.zoo train --algo tad_param --env TadCheetahSpeed-v0 --seed 0
 # Budgets and sizes are chosen for a 2-core CPU; `# paper-scale:` notes the larger value.
 # `.dmc` / `.mujoco` are YAML anchors (rl_zoo3 reads only env-id keys): each id merges one
 # with `<<:` and overrides what differs. State observations; for pixels add

@@ -29,7 +29,7 @@ import torch as th
 
 import tad_envs  # noqa: F401  (registers the ids)
 from sb3_tad.tdr import _format_table
-from sb3_tad.tdr_estimate import estimate_tdr_from_models, plot_tdr_histograms, train_task_critics
+from sb3_tad.tdr.estimate import estimate_tdr_from_models, plot_tdr_histograms, train_task_critics
 
 # base id -> ids whose tasks are a subset of the base's tasks (same embodiment)
 GROUPS = {

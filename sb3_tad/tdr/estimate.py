@@ -1,7 +1,7 @@
 """Estimated Task Distribution Relevance for continuous task distributions (learned critics).
 
 ``TDR(T, s) = E_M[max_a Q*_M(s, a)] - max_a E_M[Q*_M(s, a)]`` (the TAD paper's Definition 1;
-exact tabular version in :mod:`sb3_tad.tdr`) needs ``Q*`` of every task. Here:
+exact tabular version in :mod:`sb3_tad.tdr.exact`) needs ``Q*`` of every task. Here:
 
 1. **One critic per task.** SB3's SAC is trained on each task separately (the task pinned at
    every reset); ``Q_M`` is the minimum of its twin critics, the value SAC itself bootstraps

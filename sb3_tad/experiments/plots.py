@@ -1,7 +1,7 @@
 """Figures: learning curves, speed against time per task, latent embeddings, real vs imagined frames.
 
 * :func:`plot_learning_curves`: return vs env steps, train and test panels, mean +- std over seeds
-  (what :mod:`sb3_tad.harness` writes as ``learning_curves.png``);
+  (what :mod:`sb3_tad.experiments.grid` writes as ``learning_curves.png``);
 * :func:`speed_traces` + :func:`plot_speed_vs_time`: the agent's speed per step in each task, with
   the task's target speed dashed (the paper's "speed vs timestep" figure);
 * :func:`collect_latents` + :func:`plot_latent_embedding`: a 2-D t-SNE / PCA of the recurrent state
@@ -11,11 +11,11 @@
   model's open-loop prediction (posterior on the first ``context`` frames, then the prior with the
   real actions), as in Dreamer's videos.
 
-Command line (a saved run, found like ``python -m sb3_tad.evaluation`` finds it)::
+Command line (a saved run, found like ``python -m sb3_tad.experiments.evaluation`` finds it)::
 
-    python -m sb3_tad.plots speed   --algo tad --env TadCheetahSpeed-v0 -f logs --out speed.png
-    python -m sb3_tad.plots latents --algo tad --env TadCheetahSpeed-v0 -f logs --out tsne.png
-    python -m sb3_tad.plots frames  --algo tad --env TadCheetahSpeed-v0 -f logs --out frames.png
+    python -m sb3_tad.experiments.plots speed   --algo tad --env TadCheetahSpeed-v0 -f logs --out speed.png
+    python -m sb3_tad.experiments.plots latents --algo tad --env TadCheetahSpeed-v0 -f logs --out tsne.png
+    python -m sb3_tad.experiments.plots frames  --algo tad --env TadCheetahSpeed-v0 -f logs --out frames.png
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_tad.evaluation import EnvSpec, make_eval_env
+from sb3_tad.experiments.evaluation import EnvSpec, make_eval_env
 
 SPEED_TARGET_KEYS = ("a", "velocity", "speed", "goal_velocity")
 
@@ -440,7 +440,7 @@ def plot_frame_strip(real: np.ndarray, imagined: np.ndarray, path: str | os.Path
 # ----------------------------------------------------------------------------- command line
 def main(argv: Sequence[str] | None = None) -> Path:
     """Draw a figure of a saved run: ``speed``, ``latents`` or ``frames``."""
-    parser = argparse.ArgumentParser(prog="python -m sb3_tad.plots", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m sb3_tad.experiments.plots", description=main.__doc__)
     parser.add_argument("figure", choices=["speed", "latents", "frames"])
     parser.add_argument("--algo", required=True)
     parser.add_argument("--env", required=True)
@@ -458,7 +458,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
     import tad_envs  # noqa: F401
 
-    from sb3_tad.evaluation import load_run
+    from sb3_tad.experiments.evaluation import load_run
 
     model, kw = load_run(args.algo, args.env, args.model, args.folder, args.exp_id, args.load_best)
     common = {"seed": args.seed, "env_kwargs": kw["env_kwargs"]}

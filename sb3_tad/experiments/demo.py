@@ -1,6 +1,6 @@
 """The main job: list the suite, train TAD on one distribution, evaluate it zero-shot per task.
 
-``python -m sb3_tad.demo`` prints every registered id, trains TAD-CE on ``--env-id``'s train tasks
+``python -m sb3_tad.experiments.demo`` prints every registered id, trains TAD-CE on ``--env-id``'s train tasks
 for ``--steps`` env steps, saves the model, then prints the per-task table on the train split and
 on the unseen test split. The default budget is a few minutes of CPU: a smoke run that shows every
 piece working end to end. It is not a result: after 3000 steps (1000 of them random warm-up) the
@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 import tad_envs  # noqa: F401  (registers the suite)
-from sb3_tad.evaluation import evaluate_splits, format_results
+from sb3_tad.experiments.evaluation import evaluate_splits, format_results
 from sb3_tad.tad import TAD, Dreamer, DreamerWithReward
 
 #: TAD's own default, so the demo, the class and its help text cannot disagree.

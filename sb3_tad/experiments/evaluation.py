@@ -18,8 +18,8 @@ Semantics (the paper's and the meta-RL convention):
 
 Command line::
 
-    python -m sb3_tad.evaluation --algo sac --env TadCheetahSpeed-v0 -f logs --n-episodes 5
-    python -m sb3_tad.evaluation --algo tad --env TadCheetahSpeed-v0 --model run/best_model.zip
+    python -m sb3_tad.experiments.evaluation --algo sac --env TadCheetahSpeed-v0 -f logs --n-episodes 5
+    python -m sb3_tad.experiments.evaluation --algo tad --env TadCheetahSpeed-v0 --model run/best_model.zip
 """
 
 from __future__ import annotations
@@ -477,7 +477,7 @@ def load_run(
 ) -> tuple[BaseAlgorithm, dict[str, Any]]:
     """Load a saved model and what its evaluation env needs (the run's wrapper, env kwargs, stats).
 
-    :param algo: zoo name of the algorithm (``sb3_tad.zoo.ALGORITHMS`` or rl_zoo3's)
+    :param algo: zoo name of the algorithm (``sb3_tad.experiments.zoo.ALGORITHMS`` or rl_zoo3's)
     :param env_id: environment id
     :param model_path: a ``.zip``; default: found in rl_zoo3's layout ``folder/algo/env_id_<exp>``
     :param folder: rl_zoo3 log folder
@@ -490,7 +490,7 @@ def load_run(
     from rl_zoo3.utils import get_model_path, get_saved_hyperparams, get_wrapper_class
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-    from sb3_tad.zoo import algorithm_class, register_algorithms
+    from sb3_tad.experiments.zoo import algorithm_class, register_algorithms
 
     register_algorithms()
     if model_path is None:
@@ -528,7 +528,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, SplitResult]:
     """Evaluate a saved model on the train and test splits and print the table."""
     from rl_zoo3.utils import StoreDict
 
-    parser = argparse.ArgumentParser(prog="python -m sb3_tad.evaluation", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m sb3_tad.experiments.evaluation", description=main.__doc__)
     parser.add_argument("--algo", required=True, help="zoo name: tad, sac, sac_r, recurrentppo, ...")
     parser.add_argument("--env", required=True, help="environment id of the suite")
     parser.add_argument("--model", default=None, help="path of a .zip (default: found in the rl_zoo3 log folder)")

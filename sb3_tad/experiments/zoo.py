@@ -7,15 +7,15 @@ an algorithm. This module adds the names to that very dict (``rl_zoo3.utils.ALGO
 ``--conf-file`` at ``zoo_configs/<algo>.yml`` and ``--gym-packages`` at ``tad_envs``, then runs
 rl_zoo3's own scripts unchanged::
 
-    python -m sb3_tad.zoo train --algo tad --env TadCheetahSpeed-v0 --seed 0
-    python -m sb3_tad.zoo enjoy --algo tad --env TadCheetahSpeed-v0 -f logs --load-best
-    python -m sb3_tad.zoo plot_train --algo tad --env TadCheetahSpeed-v0 -f logs
+    python -m sb3_tad.experiments.zoo train --algo tad --env TadCheetahSpeed-v0 --seed 0
+    python -m sb3_tad.experiments.zoo enjoy --algo tad --env TadCheetahSpeed-v0 -f logs --load-best
+    python -m sb3_tad.experiments.zoo plot_train --algo tad --env TadCheetahSpeed-v0 -f logs
 
 Every rl_zoo3 option works (``-n``, ``--eval-freq``, ``--eval-env-kwargs``, ``-params``...);
 ``evaluations.npz``, ``best_model.zip``, monitor logs and rl_zoo3's plots come out as for SB3's
 algorithms. rl_zoo3's evaluation env is made with the training kwargs, i.e. on the *train* split, so
 ``best_model.zip`` is selected without looking at test tasks; ``--eval-env-kwargs split:"'test'"``
-tracks the test split instead. Per-task, per-split numbers: ``python -m sb3_tad.evaluation``.
+tracks the test split instead. Per-task, per-split numbers: ``python -m sb3_tad.experiments.evaluation``.
 
 Names that differ only by a flag (``tad`` / ``tad_sc`` / ``tad_param``, ``sac`` / ``sac_r``) map to
 one class: the YAML of each name sets the flag or the ``env_wrapper``.
@@ -24,6 +24,7 @@ one class: the YAML of each name sets the flag or the ``env_wrapper``.
 from __future__ import annotations
 
 import importlib
+import importlib.resources
 import runpy
 import sys
 from collections.abc import Callable, Sequence
@@ -33,8 +34,8 @@ from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-#: Where ``zoo_configs/<algo>.yml`` live (the repository root, next to the package).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: Where ``zoo_configs/<algo>.yml`` live: the ``zoo_configs`` package data (the repository's top-level folder).
+CONFIG_DIR = Path(str(importlib.resources.files("zoo_configs")))
 
 #: zoo name -> ``"module:Class"``. Imported lazily, so the SB3 baselines work while an
 #: optional algorithm (or its dependencies) is missing.
@@ -240,7 +241,7 @@ def train(argv: Sequence[str] | None = None) -> None:
     argv = train_argv(sys.argv[1:] if argv is None else argv)
     from rl_zoo3.train import train as zoo_train
 
-    with _patched_argv("sb3_tad.zoo train", argv):
+    with _patched_argv("sb3_tad.experiments.zoo train", argv):
         zoo_train()
 
 
@@ -256,7 +257,7 @@ def enjoy(argv: Sequence[str] | None = None) -> None:
         if name in ALGOS:
             ALGOS[name] = _EnjoyLoader(ALGOS[name])  # type: ignore[assignment]
     try:
-        with _patched_argv("sb3_tad.zoo enjoy", argv):
+        with _patched_argv("sb3_tad.experiments.zoo enjoy", argv):
             zoo_enjoy()
     finally:
         ALGOS.clear()
@@ -273,7 +274,7 @@ def _passthrough(
         args = list(sys.argv[1:] if argv is None else argv)
         if add_gym_packages:
             args = _with_gym_packages(args)
-        with _patched_argv(f"sb3_tad.zoo {function or module}", args):
+        with _patched_argv(f"sb3_tad.experiments.zoo {function or module}", args):
             if function is None:
                 # record_video has no function: its body lives under `if __name__ == "__main__"`.
                 runpy.run_module(module, run_name="__main__", alter_sys=False)
@@ -294,7 +295,7 @@ COMMANDS: dict[str, Callable[[Sequence[str] | None], None]] = {
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m sb3_tad.zoo {train,enjoy,record_video,plot_train,all_plots,plot_from_file} ...``"""
+    """``python -m sb3_tad.experiments.zoo {train,enjoy,record_video,plot_train,all_plots,plot_from_file} ...``"""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)

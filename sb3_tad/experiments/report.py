@@ -1,0 +1,130 @@
+"""The grid's outputs: the table in the paper's layout (mean +- std over seeds, train / test), JSON and figures."""
+
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_tad.checkpoints import atomic_write_json
+
+
+
+
+# ----------------------------------------------------------------------------- outputs
+def summarize(results: Sequence[Mapping[str, Any]], algos: Sequence[str], env_id: str, n_timesteps: int) -> dict[str, Any]:
+    """Mean and std over seeds of each algorithm's final train / test (and few-shot) returns."""
+    from sb3_tad.experiments.zoo import LABELS
+
+    rows = {}
+    for algo in algos:
+        runs = [r for r in results if r["job"]["algo"] == algo]
+        ok = [r for r in runs if "error" not in r]
+        row: dict[str, Any] = {"label": LABELS.get(algo, algo), "seeds": [r["job"]["seed"] for r in ok],
+                               "failed_seeds": [r["job"]["seed"] for r in runs if "error" in r]}
+        for split in ("train", "test"):
+            values = [r["final"][split]["mean"] for r in ok]
+            row[split] = {"mean": float(np.mean(values)) if values else None,
+                          "std": float(np.std(values)) if values else None, "per_seed": values}
+            few = [r["final"][split]["few_shot_means"] for r in ok if r["final"][split]["few_shot_means"]]
+            if few:
+                row[f"{split}_few_shot"] = [float(np.mean(col)) for col in zip(*few)]
+        rows[algo] = row
+    return {"env_id": env_id, "n_timesteps": n_timesteps, "algorithms": rows}
+
+
+def _cell(stat: Mapping[str, Any]) -> str:
+    """``mean ± std`` over seeds; ``mean (n=1)`` for one seed, whose std of 0 is no spread."""
+    if stat["mean"] is None:
+        return "n/a"
+    if len(stat.get("per_seed", ())) == 1:
+        return f"{stat['mean']:.1f} (n=1)"
+    return f"{stat['mean']:.1f} ± {stat['std']:.1f}"
+
+
+def markdown_table(summary: Mapping[str, Any]) -> str:
+    """The paper's layout (one row per distribution, ``train / test`` per algorithm), then a detail table."""
+    rows = summary["algorithms"]
+    head = ["distribution", *(f"{r['label']} train / test" for r in rows.values())]
+    line = [summary["env_id"], *(f"{_cell(r['train'])} / {_cell(r['test'])}" for r in rows.values())]
+    out = [
+        f"Zero-shot return after {summary['n_timesteps']} env steps, mean ± std over seeds (n=1: one seed), first "
+        "episode in each task; the learning curves end at these numbers.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+        "| " + " | ".join(line) + " |",
+        "",
+        "| algorithm | train | test | seeds | failed |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows.values():
+        out.append(f"| {r['label']} | {_cell(r['train'])} | {_cell(r['test'])} | {len(r['seeds'])} | "
+                   f"{', '.join(map(str, r['failed_seeds'])) or '-'} |")
+    few = {a: r for a, r in rows.items() if "test_few_shot" in r}
+    if few:
+        out += ["", "Few-shot (episodes 2, 3... in the same task, state carried over), mean over seeds:", "",
+                "| algorithm | train | test |", "|---|---|---|"]
+        for r in few.values():
+            out.append(f"| {r['label']} | {', '.join(f'{v:.1f}' for v in r.get('train_few_shot', []))} | "
+                       f"{', '.join(f'{v:.1f}' for v in r['test_few_shot'])} |")
+    return "\n".join(out) + "\n"
+
+
+def write_outputs(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]], out_dir: Path) -> None:
+    """``results.md``, ``results.json`` (summary + every job's numbers) and ``learning_curves.png``."""
+    from sb3_tad.experiments.plots import plot_learning_curves
+    from sb3_tad.experiments.zoo import LABELS
+
+    (out_dir / "results.md").write_text(markdown_table(summary))
+    atomic_write_json(out_dir / "results.json", {"summary": summary, "jobs": list(results)})
+    curves: dict[str, list[list[dict[str, Any]]]] = {}
+    for r in results:
+        if "error" not in r:
+            curves.setdefault(LABELS.get(r["job"]["algo"], r["job"]["algo"]), []).append(r["curve"])
+    if curves:
+        plot_learning_curves(curves, out_dir / "learning_curves.png", title=f"{summary['env_id']} (zero-shot)")
+
+
+def write_figures(
+    results: Sequence[Mapping[str, Any]], out_dir: Path, env_kwargs: Mapping[str, Any] | None = None
+) -> list[Path]:
+    """For the first finished seed of each algorithm, on the test split: speed vs time (speed tasks only)
+    and the t-SNE of the recurrent state (recurrent models only), in ``figures/``.
+
+    :return: the PNGs written
+    """
+    from sb3_tad.experiments import plots
+    from sb3_tad.experiments.evaluation import load_run
+
+    written: list[Path] = []
+    seen: set[str] = set()
+    for r in results:
+        algo = r["job"]["algo"]
+        if "error" in r or algo in seen or not Path(r.get("model_path", "")).is_file():
+            continue
+        seen.add(algo)
+        env_id = r["job"]["env_id"]
+        model, kw = load_run(algo, env_id, model_path=r["model_path"], device="cpu")
+        kw["env_kwargs"] = {**kw["env_kwargs"], **(env_kwargs or {})}
+        label = f"{algo} (seed {r['job']['seed']}) on {env_id}, test tasks"
+        params = r["final"]["test"]["tasks"][0]["params"]
+        if any(key in params for key in (*plots.SPEED_TARGET_KEYS, "direction")):
+            try:
+                traces = plots.speed_traces(model, env_id, "test", **kw)
+                written.append(plots.plot_speed_vs_time(traces, out_dir / "figures" / f"speed_{algo}.png", title=label))
+            except ValueError:
+                pass  # the env exposes no speed (e.g. Pendulum's "a" is an angle bound)
+        # Drop the steps before the latent has seen rewards (at most half of an episode).
+        skip = min(10, int(r["final"]["test"]["tasks"][0]["lengths"][0][0]) // 2)
+        try:
+            z, labels, names = plots.collect_latents(model, env_id, "test", skip=skip, **kw)
+            written.append(plots.plot_latent_embedding(z, labels, out_dir / "figures" / f"latents_{algo}.png", names, title=label))
+        except TypeError:
+            pass  # a Markov policy has no latent
+    return written
+
+
