@@ -122,7 +122,7 @@ def test_reward_shortcut_action_sensitivity_tells_a_blind_model(tmp_path: Path) 
     """The action-sensitivity measure is zero exactly when no action can change an imagined reward (the action's
     input weights zeroed), and positive otherwise; the one-step probe reads the GRU's reward input."""
     from benchmarks import reward_shortcut
-    from toy_envs import ToySpeedEnv
+    from tests.toy_envs import ToySpeedEnv
 
     from sb3_tad import TAD, Dreamer
 

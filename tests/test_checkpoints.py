@@ -5,21 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from stable_baselines3.common import save_util
-from toy_envs import ToySpeedEnv
+from tests.presets import TINY_TAD
+from tests.toy_envs import ToySpeedEnv
 
 from sb3_tad import TAD
 from tad_envs.wrappers import RewardObservationWrapper
 
-TINY = dict(
-    learning_starts=30,
-    batch_size=4,
-    seq_len=8,
-    train_freq=8,
-    imagination_horizon=4,
-    imagination_batch=8,
-    buffer_size=500,
-    policy_kwargs=dict(deter_size=16, stoch_size=4, hidden_size=16),
-)
+TINY = {**TINY_TAD, "learning_starts": 30, "imagination_batch": 8, "buffer_size": 500}
 
 
 @pytest.fixture(scope="module")

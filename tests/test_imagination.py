@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
-from toy_envs import ToySpeedEnv
+from tests.toy_envs import ToySpeedEnv
 
 from sb3_tad import TAD
 from sb3_tad.world_model import WorldModel, run_mlp, symlog
@@ -152,14 +152,10 @@ def test_fed_back_rewards_keep_their_gradient_when_asked(reward_target):
 
 
 @pytest.mark.parametrize("reward_input,reward_target", [("gru", "arrival"), ("gru", "next"), ("posterior", "arrival")])
-def test_tad_imagines_from_the_start_rows_reward(reward_input, reward_target):
+def test_tad_imagines_from_the_start_rows_reward(reward_input, reward_target, tiny_tad_kwargs, toy_env):
     """TAD's update starts imagination from posterior states of the replayed batch, each with the reward of its
     own row; fails if the start rewards are zeroed, shuffled or taken from another row."""
-    tiny = dict(
-        learning_starts=60, batch_size=4, seq_len=8, train_freq=8, imagination_horizon=3, imagination_batch=16,
-        buffer_size=2000, policy_kwargs=dict(deter_size=16, stoch_size=4, hidden_size=16),
-    )  # fmt: skip
-    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, reward_input=reward_input, reward_target=reward_target, **tiny)
+    model = TAD("MultiInputPolicy", toy_env, seed=0, reward_input=reward_input, reward_target=reward_target, **tiny_tad_kwargs)
     model.learn(100)
     wm = model.policy.world_model
     seen: dict = {}

@@ -13,21 +13,13 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
-from toy_envs import TOY_ENV_ID, NoTaskEnv, NonFiniteEnv, ToyDictSpeedEnv, ToyPixelSpeedEnv, ToySpeedEnv, register_toy_envs
+from tests.presets import TINY_TAD
+from tests.toy_envs import TOY_ENV_ID, NoTaskEnv, NonFiniteEnv, ToyDictSpeedEnv, ToyPixelSpeedEnv, ToySpeedEnv, register_toy_envs
 
 from sb3_tad import TAD, Dreamer, DreamerWithReward
 from tad_envs.wrappers import RewardObservationWrapper, is_reward_informed
 
-TINY = dict(
-    learning_starts=60,
-    batch_size=4,
-    seq_len=8,
-    train_freq=8,
-    imagination_horizon=4,
-    imagination_batch=16,
-    buffer_size=2000,
-    policy_kwargs=dict(deter_size=16, stoch_size=4, hidden_size=16, cnn_depth=4),
-)
+TINY = TINY_TAD
 
 VARIANTS = {
     "tad-ce": (TAD, dict(task_loss="ce")),

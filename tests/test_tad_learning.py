@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from stable_baselines3.common.evaluation import evaluate_policy
-from toy_envs import ToySpeedEnv
+from tests.toy_envs import ToySpeedEnv
 
 from sb3_tad import TAD, Dreamer
 from tad_envs.wrappers import RewardObservationWrapper
