@@ -13,6 +13,9 @@ prints a JSON line:
 * ``imagined_reward``, ``return_scale``, ``actor_entropy`` and ``saturated`` (share of pre-tanh action means
   above 2 in absolute value on the replayed states).
 
+The row of update 0 measures the behaviour before any update (with ``--keep``, the saved one), with the value and
+the replayed reward per training task as well; ``--keep --updates 0`` only diagnoses a saved model.
+
 Usage::
 
     python -m benchmarks.behavior_probe <ckpt>/model.zip --replay <ckpt>/replay_buffer.pkl --updates 600 \\
@@ -27,7 +30,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch as th
 
 from sb3_tad import TAD
@@ -42,6 +44,34 @@ def _replay_states(model: TAD, n_sequences: int) -> tuple[th.Tensor, th.Tensor]:
         out = wm.loss(data.observations, data.actions, data.rewards, data.is_first, data.is_terminal)
     feat = wm.features(out.states.deter, out.states.stoch)
     return feat.reshape(-1, feat.shape[-1]), data.rewards.reshape(-1).float()
+
+
+def measure(model: TAD, settings: ImaginationSettings, n_sequences: int = 32) -> dict[str, Any]:
+    """The current behaviour's critic and actor on replayed states and one imagined rollout (nothing is updated):
+    mean value overall and per training task, mean imagined reward per step, saturation."""
+    behavior, wm = model.policy.behavior, model.policy.world_model
+    data = model.replay_buffer.sample(n_sequences, model.seq_len)
+    with th.no_grad():
+        out = wm.loss(data.observations, data.actions, data.rewards, data.is_first, data.is_terminal)
+        feat = wm.features(out.states.deter, out.states.stoch)
+        value = symexp(run_mlp(behavior.critic, feat).squeeze(-1))  # (B, T)
+        flat = feat.reshape(-1, feat.shape[-1])[: settings.n_starts]
+        deter_size = wm.rssm.deter_size
+        imagined = wm.imagine(flat[:, :deter_size], flat[:, deter_size:], data.rewards.reshape(-1)[: settings.n_starts].float(),
+                              behavior.actor, settings.horizon)  # fmt: skip
+        mean, _ = behavior.actor._stats(feat.reshape(-1, feat.shape[-1]))
+    task = data.task_id.reshape(data.rewards.shape[0], -1)[:, 0] if data.task_id is not None else None
+    per_task = {}
+    if task is not None:
+        for k in sorted(set(task.tolist())):
+            rows = task == k
+            per_task[int(k)] = {"value": float(value[rows].mean()), "replay_reward": float(data.rewards[rows].float().mean())}
+    imagined_reward = float(imagined.rewards[1:].mean())
+    return {
+        "value": float(value.mean()), "value_if_consistent": imagined_reward / (1.0 - model.gamma),
+        "imagined_reward": imagined_reward, "replay_reward": float(data.rewards.float().mean()),
+        "saturated": float((mean.abs() > 2).float().mean()), "per_task": per_task,
+    }  # fmt: skip
 
 
 def probe(
@@ -60,7 +90,8 @@ def probe(
         policy.behavior = Behavior(policy.world_model.feat_dim, policy.action_dim, policy.hidden_size, **kwargs)
     behavior, wm = policy.behavior, policy.world_model
     settings = ImaginationSettings(model.imagination_horizon, model.imagination_batch, model.gamma, model.lambda_, model.tau, model.grad_clip)
-    rows = []
+    rows = [{"update": 0, **measure(model, settings)}]
+    print(json.dumps(rows[-1]), flush=True)
     for update in range(1, updates + 1):
         feat, rewards = _replay_states(model, model.batch_size)
         metrics = behavior.update(wm, feat.detach(), rewards, settings)

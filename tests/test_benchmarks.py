@@ -6,7 +6,9 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `benchmarks` is a folder of scripts, not installed
 
@@ -158,3 +160,29 @@ def test_threads_benchmark_runs_each_setting_in_its_own_process(tmp_path: Path) 
     assert json.loads(out.read_text())["rows"] == rows
     table = out.with_suffix(".md").read_text()
     assert "| none added | 1 |" in table and "| +1 busy-loop process | 1 |" in table
+
+
+def test_behavior_probe_measures_a_saved_model_and_fresh_updates(tmp_path: Path) -> None:
+    """The probe's first row describes the saved behaviour (per training task too); later rows follow updates of a
+    fresh behaviour on the frozen world model, which must not change."""
+    from benchmarks import behavior_probe
+
+    from sb3_tad import TAD
+    from tests.presets import TINY_TAD
+    from tests.toy_envs import ToySpeedEnv
+
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY_TAD)
+    model.learn(120)
+    model.save(tmp_path / "model")
+    model.save_replay_buffer(tmp_path / "replay.pkl")
+    wm_before = {k: v.clone() for k, v in model.policy.world_model.state_dict().items()}
+    argv = [str(tmp_path / "model.zip"), "--replay", str(tmp_path / "replay.pkl"), "--updates", "4", "--every", "2",
+            "--policy-kwargs", '{"actor_dist": "bounded_normal"}', "--out", str(tmp_path / "probe.jsonl")]  # fmt: skip
+    rows = behavior_probe.main(argv)
+    assert [r["update"] for r in rows] == [0, 2, 4]
+    assert rows[0]["per_task"] and all(np.isfinite(r["value"]) and np.isfinite(r["value_if_consistent"]) for r in rows)
+    assert len((tmp_path / "probe.jsonl").read_text().splitlines()) == 3
+    behavior_probe.probe(model, updates=3, every=3, policy_kwargs={"actor_dist": "bounded_normal"})
+    assert model.policy.behavior.actor.dist == "bounded_normal"  # a fresh behaviour with the overrides
+    for key, value in model.policy.world_model.state_dict().items():
+        assert th.equal(value, wm_before[key]), f"the probe changed the world model ({key})"
