@@ -5,6 +5,11 @@ configured, then runs ``--updates`` more updates on the same replay and prints e
 Two commits (or the eager and the compiled path) computing the same algorithm print the same numbers up to float
 rounding; ``--compare A.json B.json`` prints the largest relative difference per key.
 
+``--compile updates`` runs the ``--updates`` measured updates through ``torch.compile`` (policy kwarg ``compile``)
+after an eager collection phase, so both runs fill the same replay: the losses then differ by float rounding only.
+``--compile all`` compiles the collection phase's updates too; the policy then acts with weights that differ by
+rounding, the env trajectories part, and the losses differ by far more than rounding (chaos, not a wrong compile).
+
 Usage::
 
     python -m benchmarks.seeded_update --out /tmp/before.json
@@ -26,16 +31,30 @@ import torch as th
 import tad_envs  # noqa: F401  (registers the ids)
 
 
-def seeded_updates(env_id: str = "TadHalfCheetahFwdBack-v0", steps: int = 600, updates: int = 5, seed: int = 0, **kwargs: Any) -> dict[str, list[float]]:
-    """``train/`` values of ``updates`` updates after ``steps`` seeded env steps (one torch thread)."""
+def seeded_updates(
+    env_id: str = "TadHalfCheetahFwdBack-v0", steps: int = 600, updates: int = 5, seed: int = 0, compile: str = "off", **kwargs: Any
+) -> dict[str, list[float]]:
+    """``train/`` values of ``updates`` updates after ``steps`` seeded env steps (one torch thread).
+
+    :param compile: ``"off"``, ``"updates"`` (only the measured updates compiled) or ``"all"``
+    """
     from sb3_tad import TAD
 
     th.set_num_threads(1)
     params = dict(learning_starts=400, batch_size=8, seq_len=16, train_freq=10, imagination_batch=64, seed=seed,
                   policy_kwargs=dict(deter_size=32, stoch_size=8, hidden_size=32))  # fmt: skip
     params.update(kwargs)
+    if compile not in ("off", "updates", "all"):
+        raise ValueError(f"compile must be 'off', 'updates' or 'all', got {compile!r}")
+    if compile != "off":
+        params["policy_kwargs"] = {**params["policy_kwargs"], "compile": True}
     model = TAD("MultiInputPolicy", env_id, **params)
+    wm = model.policy.world_model
+    if compile == "updates":
+        wm.use_compile = wm.rssm.use_compile = False
     model.learn(steps)
+    if compile == "updates":
+        wm.use_compile = wm.rssm.use_compile = True
     out: dict[str, list[float]] = {}
     for _ in range(updates):
         model.train(gradient_steps=1, batch_size=model.batch_size)
@@ -61,13 +80,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--updates", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--kwargs", default="{}", help="TAD keyword arguments as JSON")
+    parser.add_argument("--compile", choices=("off", "updates", "all"), default="off", help="torch.compile (see above)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--compare", nargs=2, type=Path, default=None, metavar=("A", "B"))
     args = parser.parse_args(argv)
     if args.compare:
         print(json.dumps(compare(*(json.loads(p.read_text()) for p in args.compare)), indent=1))
         return
-    out = seeded_updates(args.env_id, args.steps, args.updates, args.seed, **json.loads(args.kwargs))
+    out = seeded_updates(args.env_id, args.steps, args.updates, args.seed, args.compile, **json.loads(args.kwargs))
     text = json.dumps(out, indent=1)
     if args.out:
         args.out.write_text(text)

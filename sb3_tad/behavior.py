@@ -109,7 +109,15 @@ class Actor(nn.Module):
             action = self.mode(feat)
             return action, th.zeros(action.shape[:-1], device=action.device)
         mean, std = self._stats(feat)
-        eps = th.randn_like(mean)
+        return self._sample(mean, std, th.randn_like(mean))
+
+    def sample(self, feat: th.Tensor, eps: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """:meth:`forward`'s sampled action and log-probability with the standard normal noise ``eps`` given
+        (``(..., A)``): no random draw inside, so a compiled imagination rollout is a pure function of its inputs."""
+        mean, std = self._stats(feat)
+        return self._sample(mean, std, eps)
+
+    def _sample(self, mean: th.Tensor, std: th.Tensor, eps: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         pre = mean + std * eps
         log_prob = (-0.5 * eps**2 - th.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
         if self.dist != "bounded_normal":

@@ -59,6 +59,9 @@ class TADPolicy(BasePolicy):
     :param critic_lr: critic learning rate
     :param optimizer_class: optimizer for all three parts
     :param optimizer_kwargs: extra optimizer arguments (default ``eps=1e-5``)
+    :param compile: run the training rollouts (imagination, the world model's filtering) through ``torch.compile``
+        (eager fallback with a warning when compiling fails; acting is never compiled). ``SB3_TAD_COMPILE=1``/``0``
+        overrides it; see :func:`sb3_tad.world_model.compile_setting` and ``benchmarks/README.md`` for its cost
     """
 
     def __init__(
@@ -87,6 +90,7 @@ class TADPolicy(BasePolicy):
         actor_entropy: float | str = 3e-4,
         target_entropy: float | str = "auto",
         entropy_lr: float | None = None,
+        compile: bool = False,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}
@@ -118,6 +122,7 @@ class TADPolicy(BasePolicy):
         self.deter_size, self.stoch_size, self.hidden_size, self.cnn_depth = deter_size, stoch_size, hidden_size, cnn_depth
         self.task_head_hidden, self.task_embed_dim = task_head_hidden, task_embed_dim
         self.embed_size = embed_size
+        self.compile_rollouts = bool(compile)  # not `self.compile`: that is nn.Module.compile
         self.actor_lr, self.critic_lr = actor_lr, critic_lr
         self.actor_entropy, self.target_entropy, self.entropy_lr = actor_entropy, target_entropy, entropy_lr
         self.action_dim = int(np.prod(action_space.shape))
@@ -140,6 +145,7 @@ class TADPolicy(BasePolicy):
             task_head=head,
             embed_size=self.embed_size,
             reward_target=self.reward_target,  # type: ignore[arg-type]
+            compile=self.compile_rollouts,
         )
         self.behavior = Behavior(
             feat_dim, self.action_dim, self.hidden_size, self.actor_layers, self.actor_dist, self.actor_lr,
@@ -178,6 +184,7 @@ class TADPolicy(BasePolicy):
             actor_entropy=self.actor_entropy,
             target_entropy=self.target_entropy,
             entropy_lr=self.entropy_lr,
+            compile=self.compile_rollouts,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
             lr_schedule=self._dummy_schedule,

@@ -34,6 +34,9 @@ model only through the route chosen above, and the action is already an RSSM inp
 
 from __future__ import annotations
 
+import os
+import warnings
+import weakref
 from typing import Any, Callable, Literal, NamedTuple
 
 import numpy as np
@@ -52,6 +55,25 @@ RewardInput = Literal["gru", "posterior", "none"]
 REWARD_INPUTS = ("gru", "posterior", "none")
 RewardTarget = Literal["arrival", "next"]
 REWARD_TARGETS = ("arrival", "next")
+
+COMPILE_ENV = "SB3_TAD_COMPILE"
+
+
+def compile_setting(requested: bool = False) -> bool:
+    """Whether the training rollouts run through ``torch.compile``: the environment variable ``SB3_TAD_COMPILE``
+    (``1``/``0``, ``true``/``false``, ``on``/``off``) when set, else ``requested`` (the policy kwarg ``compile``)."""
+    value = os.environ.get(COMPILE_ENV, "").strip().lower()
+    if value in ("1", "true", "yes", "on"):
+        return True
+    if value in ("0", "false", "no", "off"):
+        return False
+    if value:
+        raise ValueError(f"{COMPILE_ENV} must be 1/0 (true/false, on/off), got {os.environ[COMPILE_ENV]!r}")
+    return bool(requested)
+
+
+# Compiled rollouts per world model (outside the module: state dicts, pickling and deep copies never see them).
+_COMPILED: "weakref.WeakKeyDictionary[nn.Module, dict[tuple[str, int], tuple[Any, Any, Any]]]" = weakref.WeakKeyDictionary()
 
 
 # copysign(v, x) is sign(x) * v for v >= 0 (up to the sign of a zero), in one kernel instead of two.
@@ -135,6 +157,30 @@ def gaussian_kl(mean_q: th.Tensor, std_q: th.Tensor, mean_p: th.Tensor, std_p: t
     var_ratio = (std_q / std_p) ** 2
     t1 = ((mean_q - mean_p) / std_p) ** 2
     return 0.5 * (var_ratio + t1 - 1.0 - th.log(var_ratio)).sum(-1)
+
+
+def _compiled_call(holder: nn.Module, name: str, owner: nn.Module | None, make: Callable[[], Callable[..., Any]], args: tuple) -> Any:
+    """``make()(*args)`` through ``torch.compile``, built once per ``(holder, name, owner)``. When compiling fails: a
+    warning that names the reason, ``holder.use_compile`` off for good, and the eager function."""
+    cache = _COMPILED.setdefault(holder, {})
+    key = (name, id(owner))
+    entry = cache.get(key)
+    if entry is None or (owner is not None and entry[0]() is not owner):
+        fn = make()
+        entry = (weakref.ref(owner) if owner is not None else None, th.compile(fn, dynamic=False), fn)
+        cache[key] = entry
+    try:
+        return entry[1](*args)
+    except Exception as error:  # noqa: BLE001 - any compiler failure: fall back, loudly
+        warnings.warn(
+            f"sb3_tad: torch.compile of the {name} loop failed ({type(error).__name__}: {str(error)[:500]}); running "
+            f"it eagerly from now on (turn compiling off with {COMPILE_ENV}=0 or policy_kwargs compile=False)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        holder.use_compile = False
+        cache.clear()
+        return entry[2](*args)
 
 
 # --------------------------------------------------------------------------- observation spaces
@@ -357,6 +403,7 @@ class RSSM(nn.Module):
         self.post_in_embed = nn.Linear(embed_dim, hidden_size, bias=False)
         self.post_in_reward = nn.Linear(1, hidden_size, bias=False) if reward_input == "posterior" else None
         self.post_out = nn.Linear(hidden_size, 2 * stoch_size)
+        self.use_compile = False  # torch.compile the filtering loop of observe (WorldModel sets it)
 
     @property
     def feat_dim(self) -> int:
@@ -489,15 +536,38 @@ class RSSM(nn.Module):
         img_in = self.img_inputs(actions.float() * keep, gru_rew)  # (B, T, H): batched before the loop
         post_in = self.post_inputs(embed, post_rew)
         noise = th.randn(T, B, self.stoch_size, device=embed.device) if sample else None
-        # unbind once: indexing img_in[:, t] per step would make backward add T full-size zero-padded gradients
-        img_steps, post_steps, keep_steps = img_in.unbind(1), post_in.unbind(1), keep.unbind(1)
-        any_first = is_first.any(0).tolist()  # one host read; rows without an episode start skip the reset
+        if self.use_compile:
+            keep_t = keep.transpose(0, 1)  # (T, B, 1)
+            args = (img_in, post_in, keep_t) if noise is None else (img_in, post_in, keep_t, noise)
+            deter_s, stoch_s, mean_s, std_s = _compiled_call(self, "filter", None, lambda: self._filter, args)
+        else:
+            deter_s, stoch_s, mean_s, std_s = self._filter(img_in, post_in, keep.transpose(0, 1), noise, is_first.any(0).tolist())
+        prior_mean, prior_std = self.prior(deter_s)  # the prior depends on h_t only: one batched call
+        return RSSMState(deter_s, stoch_s, mean_s, std_s, prior_mean, prior_std)
 
-        deter = embed.new_zeros(B, self.deter_size)
-        stoch = embed.new_zeros(B, self.stoch_size)
+    def _filter(
+        self,
+        img_in: th.Tensor,
+        post_in: th.Tensor,
+        keep: th.Tensor,
+        noise: th.Tensor | None = None,
+        any_first: list[bool] | None = None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """The loop of :meth:`observe`: ``(h, s, mean, std)`` stacked ``(B, T, ...)`` from the precomputed input terms
+        (``(B, T, H)``), the keep mask ``(T, B, 1)`` and the noise ``(T, B, S)`` (the mean when None).
+
+        ``any_first[t]`` (host booleans, eager only) skips the reset of rows without an episode start; without it
+        every row multiplies by its mask (the same values: the mask is exactly 0 or 1), so a compiled loop needs no
+        host read."""
+        B = img_in.shape[0]
+        T = img_in.shape[1]
+        # unbind once: indexing img_in[:, t] per step would make backward add T full-size zero-padded gradients
+        img_steps, post_steps, keep_steps = img_in.unbind(1), post_in.unbind(1), keep.unbind(0)
+        deter = img_in.new_zeros(B, self.deter_size)
+        stoch = img_in.new_zeros(B, self.stoch_size)
         deters, stochs, means, stds = [], [], [], []
         for t in range(T):
-            if any_first[t]:
+            if any_first is None or any_first[t]:
                 k = keep_steps[t]
                 deter, stoch = deter * k, stoch * k
             deter, stoch, mean, std = self._filter_step(deter, stoch, img_steps[t], post_steps[t], None if noise is None else noise[t])
@@ -505,9 +575,7 @@ class RSSM(nn.Module):
             stochs.append(stoch)
             means.append(mean)
             stds.append(std)
-        deter_s, stoch_s = th.stack(deters, 1), th.stack(stochs, 1)
-        prior_mean, prior_std = self.prior(deter_s)  # the prior depends on h_t only: one batched call
-        return RSSMState(deter_s, stoch_s, th.stack(means, 1), th.stack(stds, 1), prior_mean, prior_std)
+        return th.stack(deters, 1), th.stack(stochs, 1), th.stack(means, 1), th.stack(stds, 1)
 
 
 # --------------------------------------------------------------------------- the whole model
@@ -549,6 +617,8 @@ class WorldModel(nn.Module):
     :param embed_size: output size of the state-vector encoder (``hidden_size`` when None)
     :param reward_target: ``"arrival"`` or ``"next"``: which reward the head predicts and, one row earlier, which
         reward the latent reads (see the module docstring)
+    :param compile: run the imagination rollout (and the filtering of :meth:`loss`) through ``torch.compile``, with an
+        eager fallback; ``SB3_TAD_COMPILE=1``/``0`` overrides it (:func:`compile_setting`)
     """
 
     def __init__(
@@ -564,8 +634,11 @@ class WorldModel(nn.Module):
         min_std: float = 0.1,
         embed_size: int | None = None,
         reward_target: RewardTarget = "arrival",
+        compile: bool = False,
     ) -> None:
         super().__init__()
+        # torch.compile the training rollouts (:func:`compile_setting` reads SB3_TAD_COMPILE over this argument)
+        self.use_compile = compile_setting(compile)
         if reward_target not in REWARD_TARGETS:
             raise ValueError(f"reward_target must be one of {REWARD_TARGETS}, got {reward_target!r}")
         self.reward_target = reward_target
@@ -574,6 +647,7 @@ class WorldModel(nn.Module):
         self.encoder = MultiEncoder(observation_space, hidden_size, cnn_depth, embed_size)
         lag = 1 if reward_target == "arrival" else 0
         self.rssm = RSSM(action_dim, self.encoder.out_dim, deter_size, stoch_size, hidden_size, reward_input, min_std, lag)
+        self.rssm.use_compile = self.use_compile
         feat = self.rssm.feat_dim
         self.decoder = MultiDecoder(self.encoder, feat, hidden_size, cnn_depth)
         self.reward_head = mlp(feat, 1, hidden_size, 2)
@@ -618,6 +692,10 @@ class WorldModel(nn.Module):
         Gradients flow through the dynamics (and, for ``"gru"``, through the fed-back predicted rewards) into the
         actions; freeze the model's parameters (``requires_grad_(False)``) to train an actor only.
 
+        An actor with a ``sample(feat, eps)`` method (:class:`sb3_tad.behavior.Actor`) gets its noise drawn here,
+        one ``(n, A)`` draw per step in the order its ``forward`` would draw it, so the rollout is a pure function of
+        its inputs: with ``use_compile`` on (:func:`compile_setting`) that function runs through ``torch.compile``.
+
         :param deter: ``(n, deter_size)`` start states (posterior, usually detached)
         :param stoch: ``(n, stoch_size)``
         :param start_reward: ``(n,)`` the reward of arriving at each start row (``rewards[:, t]`` of replay); with
@@ -632,6 +710,39 @@ class WorldModel(nn.Module):
         assert start_reward.shape == (n,), f"start_reward must be (n,) = ({n},), got {tuple(start_reward.shape)}"
         if noise is None:
             noise = th.randn(horizon, n, rssm.stoch_size, device=deter.device)
+        assert noise.shape[0] == horizon, f"noise must have {horizon} steps, got {tuple(noise.shape)}"
+        sample = getattr(actor, "sample", None)
+        if sample is None:  # a plain callable draws its own noise: eager only
+            out = self._rollout(lambda feat, eps: actor(feat), deter, stoch, start_reward, noise, None)
+        else:
+            # one draw per step, as Actor.forward would draw them: the same random stream as sampling in the loop
+            action_dim = int(actor.action_dim)  # type: ignore[attr-defined]
+            actor_noise = th.stack([th.randn(n, action_dim, device=deter.device) for _ in range(horizon)])
+            args = (deter, stoch, start_reward, noise, actor_noise)
+            if self.use_compile:
+                out = _compiled_call(self, "imagine", actor, lambda: self._rollout_fn(sample), args)
+            else:
+                out = self._rollout(sample, *args)
+        return Imagination(*out)
+
+    def _rollout_fn(self, sample: Callable[[th.Tensor, th.Tensor], tuple[th.Tensor, th.Tensor]]) -> Callable[..., Any]:
+        def rollout(deter: th.Tensor, stoch: th.Tensor, start_reward: th.Tensor, noise: th.Tensor, actor_noise: th.Tensor) -> Any:
+            return self._rollout(sample, deter, stoch, start_reward, noise, actor_noise)
+
+        return rollout
+
+    def _rollout(
+        self,
+        sample: Callable[[th.Tensor, th.Tensor | None], tuple[th.Tensor, th.Tensor]],
+        deter: th.Tensor,
+        stoch: th.Tensor,
+        start_reward: th.Tensor,
+        noise: th.Tensor,
+        actor_noise: th.Tensor | None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor | None]:
+        """The loop of :meth:`imagine` (``sample(feat, eps_k)`` acts): the fields of :class:`Imagination`."""
+        rssm = self.rssm
+        horizon = noise.shape[0]
         gru_route, arrival = rssm.reward_input == "gru", self.reward_target == "arrival"
         feats = [self.features(deter, stoch)]
         actions, log_probs, rewards, reward_inputs = [], [], [start_reward.float()], []
@@ -642,7 +753,7 @@ class WorldModel(nn.Module):
             if gru_route and not arrival:
                 fed = self.predict_reward(feats[-1])
                 rewards.append(fed)
-            action, log_prob = actor(feats[-1])
+            action, log_prob = sample(feats[-1], None if actor_noise is None else actor_noise[k])
             if gru_route:
                 reward_inputs.append(fed)
             deter, stoch = rssm.img_step(deter, stoch, action, fed.unsqueeze(-1) if gru_route else None, noise[k])
@@ -659,9 +770,7 @@ class WorldModel(nn.Module):
             reward_seq = th.cat([start_reward.float().unsqueeze(0), self.predict_reward(traj[1:])])
         else:
             reward_seq = th.cat([start_reward.float().unsqueeze(0), self.predict_reward(traj[:-1])])
-        return Imagination(
-            traj, th.stack(actions), th.stack(log_probs), reward_seq, th.stack(reward_inputs) if gru_route else None
-        )
+        return traj, th.stack(actions), th.stack(log_probs), reward_seq, th.stack(reward_inputs) if gru_route else None
 
     def loss(
         self,
