@@ -46,8 +46,7 @@ def seeded_updates(
     params.update(kwargs)
     if compile not in ("off", "updates", "all"):
         raise ValueError(f"compile must be 'off', 'updates' or 'all', got {compile!r}")
-    if compile != "off":
-        params["policy_kwargs"] = {**params["policy_kwargs"], "compile": True}
+    params["policy_kwargs"] = {**params["policy_kwargs"], "compile": compile != "off"}
     model = TAD("MultiInputPolicy", env_id, **params)
     wm = model.policy.world_model
     if compile == "updates":

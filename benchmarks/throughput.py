@@ -263,7 +263,9 @@ def build_model(cfg: dict[str, Any], fill_steps: int, seed: int = 0) -> TAD:
         imagination_batch=cfg["imagination_batch"],
         learning_starts=fill_steps,
         buffer_size=max(10 * fill_steps, 10_000),
-        policy_kwargs=cfg["policy_kwargs"],
+        # eager unless the config asks (the FLOP counter and the GEMM recorder dispatch per op; compiled vs eager
+        # is benchmarks/compile_speed.py)
+        policy_kwargs={"compile": False, **cfg["policy_kwargs"]},
         seed=seed,
         device="cpu",
     )
