@@ -60,8 +60,12 @@ class TADPolicy(BasePolicy):
     :param optimizer_class: optimizer for all three parts
     :param optimizer_kwargs: extra optimizer arguments (default ``eps=1e-5``)
     :param compile: run the training rollouts (imagination, the world model's filtering) through ``torch.compile``
-        (eager fallback with a warning when compiling fails; acting is never compiled). ``SB3_TAD_COMPILE=1``/``0``
-        overrides it; see :func:`sb3_tad.world_model.compile_setting` and ``benchmarks/README.md`` for its cost
+        (eager fallback with a warning when compiling fails; acting is never compiled). On by default: on the
+        project's loaded 2-core CPU an update at the defaults is 1.24-1.33x faster at 1 thread, for ~5.7 minutes of
+        compiling in the first update of the first process (~20 s in later processes, from the inductor cache); a
+        50k-step run (~10k updates) repays it. Short runs and tests do better with ``False``.
+        ``SB3_TAD_COMPILE=1``/``0`` overrides it; see :func:`sb3_tad.world_model.compile_setting` and
+        ``benchmarks/README.md`` (``benchmarks.compile_speed``)
     """
 
     def __init__(
@@ -90,7 +94,7 @@ class TADPolicy(BasePolicy):
         actor_entropy: float | str = 3e-4,
         target_entropy: float | str = "auto",
         entropy_lr: float | None = None,
-        compile: bool = False,
+        compile: bool = True,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}

@@ -117,7 +117,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
     :param action_noise: SB3 action noise added while collecting (in ``[-1, 1]`` units)
     :param replay_buffer_kwargs: extra arguments of :class:`sb3_tad.buffers.TaskSequenceReplayBuffer`
     :param policy_kwargs: :class:`sb3_tad.policies.TADPolicy` arguments (``deter_size``, ``stoch_size``,
-        ``hidden_size``, ``cnn_depth``, ``task_head_hidden``, ``task_embed_dim``, ...)
+        ``hidden_size``, ``cnn_depth``, ``task_head_hidden``, ``task_embed_dim``, ``compile`` (default True:
+        ``torch.compile`` of the training rollouts; ``SB3_TAD_COMPILE=0`` turns it off), ...)
     :param stats_window_size: episodes averaged in ``rollout/`` logs
     :param tensorboard_log: tensorboard log folder
     :param verbose: 0, 1 or 2

@@ -59,9 +59,12 @@ def test_policy_kwarg_reaches_the_world_model(monkeypatch: pytest.MonkeyPatch) -
 
     monkeypatch.delenv(COMPILE_ENV, raising=False)
     kwargs = dict(deter_size=8, stoch_size=4, hidden_size=8)
+    default = TAD("MultiInputPolicy", "TadHalfCheetahFwdBack-v0", policy_kwargs=kwargs)
+    assert default.policy.world_model.use_compile and default.policy._get_constructor_parameters()["compile"] is True
+    no = TAD("MultiInputPolicy", "TadHalfCheetahFwdBack-v0", policy_kwargs={**kwargs, "compile": False})
+    assert not no.policy.world_model.use_compile and not no.policy.world_model.rssm.use_compile
     on = TAD("MultiInputPolicy", "TadHalfCheetahFwdBack-v0", policy_kwargs={**kwargs, "compile": True})
     assert on.policy.world_model.use_compile and on.policy.world_model.rssm.use_compile
-    assert on.policy._get_constructor_parameters()["compile"] is True
     monkeypatch.setenv(COMPILE_ENV, "0")
     off = TAD("MultiInputPolicy", "TadHalfCheetahFwdBack-v0", policy_kwargs={**kwargs, "compile": True})
     assert not off.policy.world_model.use_compile and not off.policy.world_model.rssm.use_compile
