@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from sb3_contrib import RecurrentPPO
 from stable_baselines3 import SAC
-from test_evaluation import TEST_SPEEDS, PixelPointSpeedEnv, PointSpeedEnv  # the toy task distribution
+from tests.test_evaluation import TEST_SPEEDS, PixelPointSpeedEnv, PointSpeedEnv  # the toy task distribution
 
 from sb3_tad.experiments import grid, jobs, plots, report
 
