@@ -418,27 +418,26 @@ class RSSM(nn.Module):
     # where Python overhead rivals the arithmetic): they call the functional ops on weights read from
     # `_modules`/`_parameters` (one dict read each, where `self.layer.weight` is two `nn.Module.__getattr__` calls).
     # The arithmetic is that of the modules; tests/test_world_model.py and tests/test_speed_equivalence.py check it.
+    def _input_term(self, layer: str, reward_layer: str, x: th.Tensor, reward: th.Tensor | None) -> th.Tensor:
+        """``layer(x)`` (no bias) plus, where ``reward_layer`` exists (the route's reward input), its term of the
+        symlog reward."""
+        layers = self._modules
+        out = F.linear(x, layers[layer]._parameters["weight"])
+        reward_module = layers.get(reward_layer)
+        if reward_module is not None:
+            assert reward is not None, f"reward_input={self.reward_input!r} needs the reward the latent reads"
+            out = out + F.linear(symlog(reward), reward_module._parameters["weight"])
+        return out
+
     def img_inputs(self, action: th.Tensor, gru_reward: th.Tensor | None) -> th.Tensor:
         """The action (and, for ``"gru"``, the symlog of the reward the new latent reads) term of the GRU input;
         ``gru_reward`` is ignored by the other routes."""
-        layers = self._modules
-        x = F.linear(action, layers["img_in_action"]._parameters["weight"])
-        reward_layer = layers.get("img_in_reward")
-        if reward_layer is not None:
-            assert gru_reward is not None, "reward_input='gru' needs the reward the new latent reads"
-            x = x + F.linear(symlog(gru_reward), reward_layer._parameters["weight"])
-        return x
+        return self._input_term("img_in_action", "img_in_reward", action, gru_reward)
 
     def post_inputs(self, embed: th.Tensor, post_reward: th.Tensor | None) -> th.Tensor:
         """The embedding (and, for ``"posterior"``, the symlog of the reward the latent reads) term of the posterior
         input; ``post_reward`` is ignored by the other routes."""
-        layers = self._modules
-        x = F.linear(embed, layers["post_in_embed"]._parameters["weight"])
-        reward_layer = layers.get("post_in_reward")
-        if reward_layer is not None:
-            assert post_reward is not None, "reward_input='posterior' needs the reward the latent reads"
-            x = x + F.linear(symlog(post_reward), reward_layer._parameters["weight"])
-        return x
+        return self._input_term("post_in_embed", "post_in_reward", embed, post_reward)
 
     def gru_step(self, deter: th.Tensor, stoch: th.Tensor, img_in: th.Tensor) -> th.Tensor:
         """``h_t = GRU(h_{t-1}, [s_{t-1}, a_{t-1}(, r)])`` given the precomputed action/reward term."""
