@@ -14,7 +14,10 @@ R3a         TadHalfCheetahFwdBack-v0, direction +1  40k         plain running fr
 R3          TadHalfCheetahFwdBack-v0                50k         task visible only through the reward
 ==========  ======================================  ==========  ====================================================
 
-(R4, task inference in isolation on the toy distribution, is ``tests/test_tad_learning.py``: ``make test-slow``.)
+R4 (task inference in isolation) is the toy distribution of ``tests/test_tad_learning.py`` (``ToySpeedEnv``: the
+goal's sign and size show only in the reward), 1500 env steps with that test's preset, zero-shot on its test goals:
+``--rungs R4`` runs TAD-CE, Dreamer w/ r and Dreamer in this process (about a minute each) and appends one JSON line
+per (learner, seed) to ``<out>/R4/results.jsonl``.
 
 Usage (one torch thread per job; the run folder belongs outside the work tree)::
 
@@ -136,6 +139,33 @@ def run(
         _run_local(todo, max_workers, 60.0, lambda line: print(line, flush=True))
 
 
+R4_LEARNERS = ("tad", "dreamer_r", "dreamer")
+
+
+def run_r4(seeds: Sequence[int], out: Path, steps: int = 1500) -> None:
+    """The toy rung: each learner and seed once (lines already in ``results.jsonl`` are skipped)."""
+    import torch as th
+
+    from sb3_tad import TAD, Dreamer, DreamerWithReward
+    from tests.test_tad_learning import LEARN, _zero_shot_return
+    from tests.toy_envs import ToySpeedEnv
+
+    th.set_num_threads(1)
+    path = out / "R4" / "results.jsonl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    done = {(r["variant"], r["seed"]) for r in map(json.loads, path.read_text().splitlines())} if path.exists() else set()
+    classes = {"tad": TAD, "dreamer_r": DreamerWithReward, "dreamer": Dreamer}
+    for seed in seeds:
+        for name in R4_LEARNERS:
+            if (name, seed) in done:
+                continue
+            model = classes[name]("MultiInputPolicy", ToySpeedEnv(), seed=seed, **LEARN).learn(steps)
+            row = {"variant": name, "seed": seed, "steps": steps, "test_return": _zero_shot_return(model)}
+            with path.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+            print(json.dumps(row), flush=True)
+
+
 def table(out: Path) -> dict[str, Any]:
     """Collect every finished job under ``out`` into rows per (rung, variant): final deterministic returns."""
     rows: dict[str, dict[str, Any]] = {}
@@ -150,6 +180,13 @@ def table(out: Path) -> dict[str, Any]:
         row["curves"].append([(p["timesteps"], p.get("train")) for p in result["curve"]])
         row["wall_s"] = row.get("wall_s", 0.0) + result["train_seconds"]
         row["hyperparams"] = result["job"]["hyperparams"]
+    r4 = out / "R4" / "results.jsonl"
+    for line in (r4.read_text().splitlines() if r4.exists() else []):
+        result = json.loads(line)
+        row = rows.setdefault(f"R4/{result['variant']}", {"rung": "R4", "variant": result["variant"], "seeds": [], "return": [], "tasks": [], "curves": []})
+        row["seeds"].append(result["seed"])
+        row["return"].append(result["test_return"])
+        row["tasks"].append([])
     for row in rows.values():
         row["mean"], row["std"], row["n"] = float(np.mean(row["return"])), float(np.std(row["return"])), len(row["return"])
     return {"rungs": {k: vars(v) for k, v in RUNGS.items()}, "rows": rows}
@@ -163,6 +200,8 @@ def markdown(summary: Mapping[str, Any]) -> str:
         per_seed = ", ".join(f"s{s}: {r:.1f}" for s, r in zip(row["seeds"], row["return"]))
         tasks = "; ".join("/".join(f"{x:.0f}" for x in t) for t in row["tasks"])
         setting = VARIANTS[row["variant"]].note if row["variant"] in VARIANTS else ""
+        if row["rung"] == "R4":
+            setting = f"toy distribution, zero-shot test return; {setting}"
         lines.append(f"| {row['rung']} | {row['variant']} | {spread} | {row['n']} | {per_seed} | {tasks} | {setting} |")
     return "\n".join(lines) + "\n"
 
@@ -183,7 +222,7 @@ def write_table(out: Path, copy_to: Path | None = None) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--rungs", nargs="+", default=list(RUNGS), choices=list(RUNGS))
+    parser.add_argument("--rungs", nargs="+", default=list(RUNGS), choices=[*RUNGS, "R4"])
     parser.add_argument("--variants", nargs="+", default=["sac", "dreamer", "tad"], choices=list(VARIANTS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--out", required=True, type=Path, help="run folder (rerun the same command to resume)")
@@ -195,7 +234,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--copy-to", type=Path, default=None, help="also write the table and curves here")
     args = parser.parse_args(argv)
     if not args.table_only:
-        run(args.rungs, args.variants, args.seeds, args.out, args.max_workers, args.eval_episodes, args.final_episodes, args.n_timesteps)
+        if "R4" in args.rungs:
+            run_r4(args.seeds, args.out, args.n_timesteps or 1500)
+        rungs = [r for r in args.rungs if r != "R4"]
+        if rungs:
+            run(rungs, args.variants, args.seeds, args.out, args.max_workers, args.eval_episodes, args.final_episodes, args.n_timesteps)
     summary = write_table(args.out, args.copy_to)
     print(markdown(summary))
 

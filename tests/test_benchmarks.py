@@ -186,3 +186,17 @@ def test_behavior_probe_measures_a_saved_model_and_fresh_updates(tmp_path: Path)
     assert model.policy.behavior.actor.dist == "bounded_normal"  # a fresh behaviour with the overrides
     for key, value in model.policy.world_model.state_dict().items():
         assert th.equal(value, wm_before[key]), f"the probe changed the world model ({key})"
+
+
+def test_ladder_r4_rows_and_table(tmp_path: Path) -> None:
+    """R4 runs each learner once per seed, skips what is done, and lands in the ladder table."""
+    from benchmarks import ladder
+
+    ladder.run_r4([0], tmp_path, steps=30)
+    rows = [json.loads(line) for line in (tmp_path / "R4" / "results.jsonl").read_text().splitlines()]
+    assert [r["variant"] for r in rows] == list(ladder.R4_LEARNERS) and all(np.isfinite(r["test_return"]) for r in rows)
+    ladder.run_r4([0], tmp_path, steps=30)  # nothing left to run
+    assert len((tmp_path / "R4" / "results.jsonl").read_text().splitlines()) == 3
+    summary = ladder.write_table(tmp_path)
+    assert set(summary["rows"]) == {f"R4/{v}" for v in ladder.R4_LEARNERS}
+    assert "| R4 | tad |" in (tmp_path / "ladder.md").read_text()
