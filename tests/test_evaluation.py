@@ -269,3 +269,14 @@ def test_make_eval_env_is_the_one_call_route_to_evaluate_policy():
     assert STEPS * min(reward(-1.0, 0.7), reward(1.0, 0.7)) - 1e-4 <= mean <= 0
     with pytest.raises(ValueError, match="out of range"):
         make_eval_env(toy, "test", model, task_id=9)
+
+
+@pytest.mark.parametrize("split", ["train", "test"])
+def test_an_env_made_with_task_evaluates_that_one_task(split):
+    """``env_kwargs={"task": ...}`` runs one fixed task on every split: the table has that task alone (listed as
+    index 0), and no pin is attempted (a pin would be ignored by the env and flagged as not honoured)."""
+    model = SAC("MlpPolicy", "TadHalfCheetahFwdBack-v0", policy_kwargs=dict(net_arch=[8]), seed=0)
+    result = evaluate_task_distribution(model, "TadHalfCheetahFwdBack-v0", split, n_episodes=1, env_kwargs={"task": {"direction": -1}})
+    assert [(t.task_id, t.params) for t in result.tasks] == [(0, {"direction": -1})]
+    with pytest.raises(ValueError, match="fixed task"):
+        evaluate_task_distribution(model, "TadHalfCheetahFwdBack-v0", split, tasks=[1], env_kwargs={"task": {"direction": -1}})
