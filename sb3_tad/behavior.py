@@ -369,7 +369,7 @@ class Behavior(nn.Module):
             coef_loss.backward()
             self.entropy_optimizer.step()
         actor_loss = -(weights * (returns / scale + entropy_coef * entropy)).mean()
-        _check_finite({"actor": actor_loss})
+        check_finite("behavior", {"actor": actor_loss})
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()
         th.nn.utils.clip_grad_norm_(self.actor.parameters(), settings.grad_clip)
@@ -380,7 +380,7 @@ class Behavior(nn.Module):
         t1 = time.perf_counter()
         value_pred = run_mlp(self.critic, traj[:-1].detach()).squeeze(-1)
         critic_loss = 0.5 * (weights * (value_pred - symlog(returns.detach())) ** 2).mean()
-        _check_finite({"critic": critic_loss})
+        check_finite("behavior", {"critic": critic_loss})
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         th.nn.utils.clip_grad_norm_(self.critic.parameters(), settings.grad_clip)
@@ -406,9 +406,10 @@ class NonFiniteLossError(RuntimeError):
     """A loss became inf or nan."""
 
 
-def _check_finite(values: dict[str, th.Tensor]) -> None:
+def check_finite(part: str, values: dict[str, th.Tensor]) -> None:
+    """Raise :class:`NonFiniteLossError` naming the first non-finite scalar loss of ``values`` (``part``: whose)."""
     if bool(th.isfinite(th.stack([v.detach().reshape(()) for v in values.values()])).all()):
         return  # one check for all the scalar losses; look for the culprit only on failure
     for name, value in values.items():
         if not bool(th.isfinite(value).all()):
-            raise NonFiniteLossError(f"behavior loss {name!r} became non-finite ({float(value.detach())})")
+            raise NonFiniteLossError(f"{part} loss {name!r} became non-finite ({float(value.detach())})")

@@ -44,7 +44,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
-from sb3_tad.behavior import ImaginationSettings, NonFiniteLossError, parse_entropy
+from sb3_tad.behavior import ImaginationSettings, NonFiniteLossError, check_finite
 from sb3_tad.buffers import TaskSequenceReplayBuffer
 from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.policies import TADPolicy
@@ -274,7 +274,6 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.kl_form = kl_form
         self.actor_lr = actor_lr
         self.critic_lr = critic_lr
-        parse_entropy(actor_entropy)  # fail before the env is built; Behavior owns the coefficient
         self.actor_entropy = actor_entropy
         self.target_entropy = target_entropy
         self.entropy_lr = entropy_lr
@@ -551,16 +550,6 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self._last_episode_starts = np.asarray(dones, dtype=bool).copy()
 
     # ------------------------------------------------------------------ training
-    def _check_finite(self, part: str, values: dict[str, th.Tensor]) -> None:
-        if bool(th.isfinite(th.stack([v.detach().reshape(()) for v in values.values()])).all()):
-            return  # one check for all the scalar losses; look for the culprit only on failure
-        for name, value in values.items():
-            if not bool(th.isfinite(value).all()):
-                raise RuntimeError(
-                    f"{type(self).__name__} {part} loss {name!r} became non-finite ({float(value.detach())}) at update "
-                    f"{self._n_updates}; lower the learning rates or check the env's observations and rewards"
-                )
-
     def train(self, gradient_steps: int, batch_size: int) -> None:
         """``gradient_steps`` updates of the world model, then the actor and critic in imagination."""
         if int(self.replay_buffer.valid_starts_per_task(self.seq_len).sum()) == 0:
@@ -569,18 +558,18 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self._update_learning_rate(self.policy.wm_optimizer)
         logs: dict[str, list[float]] = defaultdict(list)
         probe = self.update_probe
+        settings = ImaginationSettings(
+            self.imagination_horizon, self.imagination_batch, self.gamma, self.lambda_, self.tau, self.grad_clip,
+            use_continue=self._seen_terminal,
+        )
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, self.seq_len)
             if probe is not None:
                 probe("world_model")
-            t0 = time.perf_counter()
-            start_feat, start_reward = self._train_world_model(data, logs)
-            logs["world_model_s"].append(time.perf_counter() - t0)
-            settings = ImaginationSettings(
-                self.imagination_horizon, self.imagination_batch, self.gamma, self.lambda_, self.tau, self.grad_clip,
-                use_continue=self._seen_terminal,
-            )
             try:
+                t0 = time.perf_counter()
+                start_feat, start_reward = self._train_world_model(data, logs)
+                logs["world_model_s"].append(time.perf_counter() - t0)
                 metrics = self.policy.behavior.update(self.policy.world_model, start_feat, start_reward, settings, probe)
             except NonFiniteLossError as error:
                 raise RuntimeError(
@@ -623,7 +612,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             if "task_accuracy" in t_metrics:
                 logs["task_accuracy"].append(t_metrics["task_accuracy"])
         terms["world_model"] = total
-        self._check_finite("world-model", terms)
+        check_finite("world-model", terms)
 
         policy.wm_optimizer.zero_grad(set_to_none=True)
         total.backward()
