@@ -25,6 +25,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -81,15 +82,14 @@ def probe(
     th.manual_seed(seed)
     policy = model.policy
     if not keep:
-        kwargs = dict(
-            actor_layers=policy.actor_layers, actor_dist=policy.actor_dist, actor_lr=policy.actor_lr,
-            critic_lr=policy.critic_lr, actor_entropy=policy.actor_entropy, target_entropy=policy.target_entropy,
-            entropy_lr=policy.entropy_lr, reward_feedback_grad=policy.reward_feedback_grad,
-        )  # fmt: skip
-        kwargs.update(policy_kwargs)
-        policy.behavior = Behavior(policy.world_model.feat_dim, policy.action_dim, policy.hidden_size, **kwargs)
+        # network overrides (actor_dist, actor_layers, reward_feedback_grad) go to Behavior, the rest to its config
+        overrides = dict(policy_kwargs)
+        kwargs = dict(actor_layers=policy.actor_layers, actor_dist=policy.actor_dist, reward_feedback_grad=policy.reward_feedback_grad)
+        kwargs.update({k: overrides.pop(k) for k in list(overrides) if k in kwargs})
+        config = {**dataclasses.asdict(policy.behavior.config), **overrides}
+        policy.behavior = Behavior(policy.world_model.feat_dim, policy.action_dim, policy.hidden_size, config=config, **kwargs)
     behavior, wm = policy.behavior, policy.world_model
-    settings = ImaginationSettings(model.imagination_horizon, model.imagination_batch, model.gamma, model.lambda_, model.tau, model.grad_clip)
+    settings = behavior.imagination_settings(model.gamma, model.tau, model.grad_clip, use_continue=False)
     rows = [{"update": 0, **measure(model, settings)}]
     print(json.dumps(rows[-1]), flush=True)
     for update in range(1, updates + 1):
@@ -117,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     parser.add_argument("--replay", required=True, help="its replay buffer (.pkl)")
     parser.add_argument("--updates", type=int, default=600)
     parser.add_argument("--every", type=int, default=100)
-    parser.add_argument("--policy-kwargs", default="{}", help="Behavior overrides as JSON (e.g. reward_feedback_grad)")
+    parser.add_argument("--policy-kwargs", default="{}", help="Behavior overrides as JSON (reward_feedback_grad, actor_dist, or a behavior_kwargs key)")
     parser.add_argument("--keep", action="store_true", help="continue the saved behaviour instead of a fresh one")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="append the rows here (JSON lines)")

@@ -70,27 +70,29 @@ class Variant:
     note: str = ""
 
 
+# dreamer-pytorch's Gaussian collection noise, as SB3 action noise (rl_zoo3 builds a NormalActionNoise from these)
+_NOISE_03: Mapping[str, Any] = {"noise_type": "normal", "noise_std": 0.3}
+
 VARIANTS: dict[str, Variant] = {
     "sac": Variant("sac", note="SB3 SAC, the zoo's settings"),
     "dreamer": Variant("dreamer", note="no reward input, no task term"),
     "dreamer_r": Variant("dreamer_r", note="GRU reward input, no task term"),
     "tad": Variant("tad", note="class defaults"),
-    "tad_next": Variant("tad", {"reward_target": "next"}, note="GRU reads the latest reward, head predicts the next"),
-    "tad_post_next": Variant("tad", {"reward_input": "posterior", "reward_target": "next"}, note="the authors' route"),
-    "tad_none": Variant("tad", {"reward_input": "none"}, note="task term only"),
+    "tad_next": Variant("tad", {}, "reward_target='next'", note="GRU reads the latest reward, head predicts the next"),
+    "tad_post_next": Variant("tad", {"reward_input": "posterior"}, "reward_target='next'", note="the authors' route"),
+    "tad_none": Variant("tad", {"reward_input": None}, note="task term only"),
     "tad_dreamer_actor": Variant(
-        "tad", {"exploration_noise": 0.3}, "actor_dist='dreamer', actor_layers=4",
-        note="dreamer-pytorch's actor and collection noise",
+        "tad", _NOISE_03, "actor_dist='dreamer', actor_layers=4", note="dreamer-pytorch's actor and collection noise"
     ),
     "dreamer_dreamer_actor": Variant(
-        "dreamer", {"exploration_noise": 0.3}, "actor_dist='dreamer', actor_layers=4",
-        note="dreamer-pytorch's actor and collection noise",
+        "dreamer", _NOISE_03, "actor_dist='dreamer', actor_layers=4", note="dreamer-pytorch's actor and collection noise"
     ),
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
     "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
-    "tad_noise": Variant("tad", {"exploration_noise": 0.3}, note="collection noise 0.3"),
+    "tad_noise": Variant("tad", _NOISE_03, note="collection noise 0.3 (SB3 action noise)"),
     "tad_authors_loss": Variant(
-        "tad", {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5, "task_loss_weight": 0.25},
+        "tad",
+        {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}, "task_loss_kwargs": {"weight": 0.25}},
         note="the authors' loss balance: plain KL, 3 free nats, task weight 0.5 on their scale",
     ),
 }

@@ -11,7 +11,7 @@ Usage::
     python -m benchmarks.pinned_task --algo dreamer --task '{"a": 0.5, "b": 0.2}' -n 10000 \\
         --out benchmarks/results/pinned_task/dreamer_a0.5.jsonl
     python -m benchmarks.pinned_task --algo dreamer --task '{"a": 0.5, "b": 0.2}' -n 10000 \\
-        --kwargs '{"actor_entropy": 0.01}' --out benchmarks/results/pinned_task/dreamer_a0.5_ent0.01.jsonl
+        --kwargs '{"behavior_kwargs": {"actor_entropy": 0.01}}' --out benchmarks/results/pinned_task/dreamer_a0.5_ent0.01.jsonl
 """
 
 from __future__ import annotations

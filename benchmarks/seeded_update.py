@@ -41,9 +41,10 @@ def seeded_updates(
     from sb3_tad import TAD
 
     th.set_num_threads(1)
-    params = dict(learning_starts=400, batch_size=8, seq_len=16, train_freq=10, imagination_batch=64, seed=seed,
-                  policy_kwargs=dict(deter_size=32, stoch_size=8, hidden_size=32))  # fmt: skip
-    params.update(kwargs)
+    params: dict[str, Any] = dict(learning_starts=400, batch_size=8, seq_len=16, train_freq=10, seed=seed,
+                  behavior_kwargs=dict(imagination_batch=64), policy_kwargs=dict(deter_size=32, stoch_size=8, hidden_size=32))  # fmt: skip
+    for key, value in kwargs.items():  # the grouped settings are merged key by key, the rest replaced
+        params[key] = {**params[key], **value} if key in ("behavior_kwargs", "policy_kwargs") else value
     if compile not in ("off", "updates", "all"):
         raise ValueError(f"compile must be 'off', 'updates' or 'all', got {compile!r}")
     params["policy_kwargs"] = {**params["policy_kwargs"], "compile": compile != "off"}
@@ -78,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--updates", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--kwargs", default="{}", help="TAD keyword arguments as JSON")
+    parser.add_argument("--kwargs", default="{}", help="TAD keyword arguments as JSON (behavior_kwargs and policy_kwargs merge into the defaults)")
     parser.add_argument("--compile", choices=("off", "updates", "all"), default="off", help="torch.compile (see above)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--compare", nargs=2, type=Path, default=None, metavar=("A", "B"))

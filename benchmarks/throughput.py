@@ -54,6 +54,7 @@ from torch.utils.flop_counter import FlopCounterMode, flop_registry  # noqa: E40
 
 import tad_envs  # noqa: E402, F401  (registers the ids)
 from sb3_tad import TAD  # noqa: E402
+from sb3_tad.behavior import BehaviorConfig  # noqa: E402
 from sb3_tad.buffers import TaskSequenceReplayBuffer  # noqa: E402
 
 SCHEMA_VERSION = 1
@@ -82,8 +83,8 @@ def update_configs(tiny: bool = False) -> dict[str, dict[str, Any]]:
         policy_kwargs={},
         batch_size=_tad_default("batch_size"),
         seq_len=_tad_default("seq_len"),
-        imagination_horizon=_tad_default("imagination_horizon"),
-        imagination_batch=_tad_default("imagination_batch"),
+        imagination_horizon=BehaviorConfig.imagination_horizon,  # the dataclass's defaults, read, not copied
+        imagination_batch=BehaviorConfig.imagination_batch,
     )
     configs = {
         # dreamer-pytorch: belief 200, state 30, hidden 200, embedding 1024, batch 50 x chunk 50, horizon 15 from
@@ -259,8 +260,7 @@ def build_model(cfg: dict[str, Any], fill_steps: int, seed: int = 0) -> TAD:
         env,
         batch_size=cfg["batch_size"],
         seq_len=cfg["seq_len"],
-        imagination_horizon=cfg["imagination_horizon"],
-        imagination_batch=cfg["imagination_batch"],
+        behavior_kwargs=dict(imagination_horizon=cfg["imagination_horizon"], imagination_batch=cfg["imagination_batch"]),
         learning_starts=fill_steps,
         buffer_size=max(10 * fill_steps, 10_000),
         # eager unless the config asks (the FLOP counter and the GEMM recorder dispatch per op; compiled vs eager

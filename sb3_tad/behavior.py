@@ -17,6 +17,7 @@ predicted continuation at ``z_k`` and ``values[k] = V(z_k)``.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -26,6 +27,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_tad.config import build_config, check_number, check_positive_int
 from sb3_tad.world_model import WorldModel, mlp, run_mlp, symexp, symlog
 
 
@@ -235,6 +237,53 @@ def parse_entropy(value: float | str) -> tuple[float, bool]:
     return float(value), False
 
 
+@dataclass(frozen=True)
+class BehaviorConfig:
+    """The behaviour learner's settings (``behavior_kwargs`` of :class:`sb3_tad.TAD`), validated on construction.
+
+    :param actor_lr: actor learning rate
+    :param critic_lr: critic learning rate
+    :param actor_entropy: entropy bonus weight (returns are normalised, so this is scale-free), or ``"auto"`` /
+        ``"auto_<init>"`` (SB3 SAC's ``ent_coef`` convention, :func:`parse_entropy`): a coefficient learned so that
+        the actor's entropy stays near ``target_entropy``, starting at 1 (or ``<init>``). A fixed small weight lets
+        the tanh actor saturate: once its pre-tanh means are a few units large, tanh' ~ 0 starves the return
+        gradient and a constant action sticks; the learned coefficient rises as the entropy falls and pulls the
+        means back.
+    :param target_entropy: entropy target of a learned coefficient; ``"auto"`` is ``-action_dim`` (SAC's default)
+    :param entropy_lr: learning rate of the learned coefficient (``actor_lr`` when None). SAC moves its coefficient
+        once per env step; at one update per ``train_freq`` steps the same rate needs a ``train_freq`` times larger lr.
+    :param lambda_: TD(lambda) parameter of imagined returns
+    :param imagination_horizon: imagined steps per start state
+    :param imagination_batch: posterior states (drawn at random from the batch) that start imagination
+    """
+
+    actor_lr: float = 2e-4
+    critic_lr: float = 3e-4
+    actor_entropy: float | str = 3e-4
+    target_entropy: float | str = "auto"
+    entropy_lr: float | None = None
+    lambda_: float = 0.95
+    imagination_horizon: int = 15
+    imagination_batch: int = 256
+
+    def __post_init__(self) -> None:
+        check_number("actor_lr", self.actor_lr, low=0.0, open_low=True)
+        check_number("critic_lr", self.critic_lr, low=0.0, open_low=True)
+        parse_entropy(self.actor_entropy)
+        if self.target_entropy != "auto" and (isinstance(self.target_entropy, (str, bool)) or not isinstance(self.target_entropy, (int, float))):
+            raise ValueError(f"target_entropy must be a float or 'auto', got {self.target_entropy!r}")
+        if self.entropy_lr is not None and (isinstance(self.entropy_lr, bool) or not isinstance(self.entropy_lr, (int, float)) or self.entropy_lr <= 0):
+            raise ValueError(f"entropy_lr must be a float > 0 or None, got {self.entropy_lr!r}")
+        check_number("lambda_", self.lambda_, low=0.0, high=1.0)
+        check_positive_int("imagination_horizon", self.imagination_horizon)
+        check_positive_int("imagination_batch", self.imagination_batch)
+
+    @classmethod
+    def build(cls, value: BehaviorConfig | Mapping[str, Any] | None) -> BehaviorConfig:
+        """From ``behavior_kwargs`` (a dict, an instance or None); unknown keys raise ``ValueError``."""
+        return build_config(cls, value, "behavior_kwargs")
+
+
 class Behavior(nn.Module):
     """The behaviour learner of TAD / Dreamer; :meth:`update` is one update (``train`` keeps its nn.Module meaning).
 
@@ -243,11 +292,7 @@ class Behavior(nn.Module):
     :param hidden: width of the actor's and critic's MLPs
     :param actor_layers: the actor's hidden layers
     :param actor_dist: the actor's parametrisation, one of :data:`ACTOR_DISTS` (see :class:`Actor`)
-    :param actor_lr: actor learning rate
-    :param critic_lr: critic learning rate
-    :param actor_entropy: fixed entropy weight, or ``"auto"`` / ``"auto_<init>"`` (see :func:`parse_entropy`)
-    :param target_entropy: entropy target of a learned coefficient; ``"auto"`` is ``-action_dim`` (SAC's default)
-    :param entropy_lr: learning rate of a learned coefficient (``actor_lr`` when None)
+    :param config: learning rates, entropy rule and imagination sizes (:class:`BehaviorConfig` or its dict)
     :param optimizer_class: optimiser of the actor, the critic and the coefficient
     :param optimizer_kwargs: its extra arguments
     :param reward_feedback_grad: let the actor's gradient through the rewards imagination feeds back to the GRU
@@ -261,16 +306,13 @@ class Behavior(nn.Module):
         hidden: int,
         actor_layers: int = 2,
         actor_dist: str = "tanh_normal",
-        actor_lr: float = 2e-4,
-        critic_lr: float = 3e-4,
-        actor_entropy: float | str = 3e-4,
-        target_entropy: float | str = "auto",
-        entropy_lr: float | None = None,
+        config: BehaviorConfig | Mapping[str, Any] | None = None,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         reward_feedback_grad: bool = False,
     ) -> None:
         super().__init__()
+        self.config = cfg = BehaviorConfig.build(config)
         self.reward_feedback_grad = bool(reward_feedback_grad)
         optimizer_kwargs = {"eps": 1e-5} if optimizer_kwargs is None else optimizer_kwargs
         self.actor = Actor(feat_dim, action_dim, hidden, actor_layers, dist=actor_dist)
@@ -279,23 +321,17 @@ class Behavior(nn.Module):
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.return_normalizer = ReturnNormalizer()
-        self.actor_optimizer = optimizer_class(self.actor.parameters(), lr=actor_lr, **optimizer_kwargs)
-        self.critic_optimizer = optimizer_class(self.critic.parameters(), lr=critic_lr, **optimizer_kwargs)
+        self.actor_optimizer = optimizer_class(self.actor.parameters(), lr=cfg.actor_lr, **optimizer_kwargs)
+        self.critic_optimizer = optimizer_class(self.critic.parameters(), lr=cfg.critic_lr, **optimizer_kwargs)
 
-        entropy, learned = parse_entropy(actor_entropy)
-        if target_entropy == "auto":
-            target_entropy = -float(action_dim)
-        elif isinstance(target_entropy, str) or isinstance(target_entropy, bool):
-            raise ValueError(f"target_entropy must be a float or 'auto', got {target_entropy!r}")
-        if entropy_lr is not None and (isinstance(entropy_lr, bool) or not isinstance(entropy_lr, (int, float)) or entropy_lr <= 0):
-            raise ValueError(f"entropy_lr must be a float > 0 or None, got {entropy_lr!r}")
-        self.target_entropy = float(target_entropy)
+        entropy, learned = parse_entropy(cfg.actor_entropy)
+        self.target_entropy = -float(action_dim) if cfg.target_entropy == "auto" else float(cfg.target_entropy)
         self.fixed_entropy = None if learned else entropy
         self.log_entropy_coef: nn.Parameter | None = None
         self.entropy_optimizer: th.optim.Optimizer | None = None
         if learned:
             self.log_entropy_coef = nn.Parameter(th.full((1,), float(np.log(entropy))))
-            self.entropy_optimizer = th.optim.Adam([self.log_entropy_coef], lr=entropy_lr or actor_lr)
+            self.entropy_optimizer = th.optim.Adam([self.log_entropy_coef], lr=cfg.entropy_lr or cfg.actor_lr)
 
     @property
     def entropy_coef(self) -> float:
@@ -310,6 +346,13 @@ class Behavior(nn.Module):
         if self.entropy_optimizer is not None:
             out["entropy_optimizer"] = self.entropy_optimizer
         return out
+
+    def imagination_settings(self, gamma: float, tau: float, grad_clip: float, use_continue: bool) -> ImaginationSettings:
+        """This learner's :class:`ImaginationSettings` with the algorithm's discount, Polyak rate and clip."""
+        cfg = self.config
+        return ImaginationSettings(
+            cfg.imagination_horizon, cfg.imagination_batch, gamma, cfg.lambda_, tau, grad_clip, use_continue=use_continue
+        )
 
     def update(
         self,

@@ -24,9 +24,10 @@ from stable_baselines3.common.preprocessing import is_image_space, maybe_transpo
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import is_vectorized_box_observation, is_vectorized_observation
 
-from sb3_tad.behavior import ACTOR_DISTS, Actor, Behavior
+from sb3_tad.behavior import ACTOR_DISTS, Actor, Behavior, BehaviorConfig
+from sb3_tad.config import check_choice, check_positive_int, config_dict
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_KEY, REWARD_TARGETS, WorldModel
+from sb3_tad.world_model import REWARD_KEY, WorldModel, WorldModelLossConfig
 
 class RecurrentState(NamedTuple):
     """TAD's recurrent state, SB3's ``state`` of ``predict`` (float32 arrays; see the module docstring)."""
@@ -46,13 +47,12 @@ class TADPolicy(BasePolicy):
     :param n_tasks: number of training tasks (the ``"ce"`` head's classes)
     :param task_param_dim: size of the task parameter vector (the ``"param"`` head's output)
     :param task_loss: ``"ce"``, ``"sc"``, ``"param"`` or ``None`` (no task head)
-    :param reward_input: ``"gru"`` (paper, Eq. 5), ``"posterior"`` (authors' code) or ``"none"`` (Dreamer)
-    :param reward_target: ``"arrival"`` or ``"next"`` (:class:`sb3_tad.world_model.WorldModel`)
+    :param reward_input: ``"gru"`` (paper, Eq. 5), ``"posterior"`` (authors' code) or ``None`` (Dreamer)
+    :param reward_target: ``"arrival"`` (the reward head predicts the reward of arriving at a row, the latent reads
+        the reward one row back) or ``"next"`` (the latent reads the reward that arrives with the observation, the
+        paper's Eq. 5 indexing; the head predicts the next one, the authors' code); see :mod:`sb3_tad.world_model`
     :param actor_dist: the actor's parametrisation, one of :data:`ACTOR_DISTS` (see :class:`Actor`)
     :param actor_layers: the actor's hidden layers (dreamer-pytorch: 4)
-    :param actor_entropy: entropy weight, or ``"auto"`` / ``"auto_<init>"`` (:func:`sb3_tad.behavior.parse_entropy`)
-    :param target_entropy: entropy target of a learned coefficient (``"auto"``: ``-action_dim``)
-    :param entropy_lr: learning rate of a learned coefficient (``actor_lr`` when None)
     :param reward_feedback_grad: the actor's gradient through the rewards imagination feeds back to the GRU
     :param deter_size: GRU state size (128: a CPU-friendly size; dreamer-pytorch uses 200)
     :param stoch_size: Gaussian latent size
@@ -62,8 +62,8 @@ class TADPolicy(BasePolicy):
         dreamer-pytorch: 1024)
     :param task_head_hidden: width of the task head's 3-layer MLP (``hidden_size`` when None)
     :param task_embed_dim: embedding size of the ``"sc"`` head
-    :param actor_lr: actor learning rate
-    :param critic_lr: critic learning rate
+    :param world_model_kwargs: the world-model loss's settings (:class:`sb3_tad.world_model.WorldModelLossConfig`)
+    :param behavior_kwargs: the behaviour learner's settings (:class:`sb3_tad.behavior.BehaviorConfig`)
     :param optimizer_class: optimizer for all three parts
     :param optimizer_kwargs: extra optimizer arguments (default ``eps=1e-5``)
     :param compile: run the training rollouts (imagination, the world model's filtering) through ``torch.compile``
@@ -82,26 +82,23 @@ class TADPolicy(BasePolicy):
         n_tasks: int = 1,
         task_param_dim: int = 0,
         task_loss: str | None = "ce",
-        reward_input: str = "gru",
+        reward_input: str | None = "gru",
         deter_size: int = 128,
         stoch_size: int = 32,
         hidden_size: int = 128,
         cnn_depth: int = 32,
         task_head_hidden: int | None = None,
         task_embed_dim: int = 32,
-        actor_lr: float = 1e-4,
-        critic_lr: float = 3e-4,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         embed_size: int | None = None,
         reward_target: str = "arrival",
         actor_dist: str = "tanh_normal",
         actor_layers: int = 2,
-        actor_entropy: float | str = 3e-4,
-        target_entropy: float | str = "auto",
-        entropy_lr: float | None = None,
         reward_feedback_grad: bool = False,
         compile: bool = False,
+        world_model_kwargs: dict[str, Any] | WorldModelLossConfig | None = None,
+        behavior_kwargs: dict[str, Any] | BehaviorConfig | None = None,
     ) -> None:
         if optimizer_kwargs is None:
             optimizer_kwargs = {"eps": 1e-5}
@@ -115,16 +112,10 @@ class TADPolicy(BasePolicy):
         )
         if not isinstance(action_space, spaces.Box):
             raise TypeError(f"TADPolicy needs a continuous (Box) action space, got {action_space}")
-        if task_loss not in TASK_LOSS_KINDS:
-            raise ValueError(f"task_loss must be one of {TASK_LOSS_KINDS}, got {task_loss!r}")
-        if reward_input not in REWARD_INPUTS:
-            raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
-        if reward_target not in REWARD_TARGETS:
-            raise ValueError(f"reward_target must be one of {REWARD_TARGETS}, got {reward_target!r}")
-        if actor_dist not in ACTOR_DISTS:
-            raise ValueError(f"actor_dist must be one of {ACTOR_DISTS}, got {actor_dist!r}")
-        if isinstance(actor_layers, bool) or not isinstance(actor_layers, (int, np.integer)) or actor_layers < 1:
-            raise ValueError(f"actor_layers must be a positive int, got {actor_layers!r}")
+        # reward_input and reward_target are validated by the world model that reads them
+        check_choice("task_loss", task_loss, TASK_LOSS_KINDS)
+        check_choice("actor_dist", actor_dist, ACTOR_DISTS)
+        check_positive_int("actor_layers", actor_layers)
         if task_loss == "param" and task_param_dim < 1:
             raise ValueError("task_loss='param' needs task_param_dim >= 1 (the env's task_distribution.param_dim)")
         self.n_tasks, self.task_param_dim = int(n_tasks), int(task_param_dim)
@@ -134,8 +125,7 @@ class TADPolicy(BasePolicy):
         self.task_head_hidden, self.task_embed_dim = task_head_hidden, task_embed_dim
         self.embed_size = embed_size
         self.compile_rollouts = bool(compile)  # not `self.compile`: that is nn.Module.compile
-        self.actor_lr, self.critic_lr = actor_lr, critic_lr
-        self.actor_entropy, self.target_entropy, self.entropy_lr = actor_entropy, target_entropy, entropy_lr
+        self.world_model_kwargs, self.behavior_kwargs = world_model_kwargs, behavior_kwargs
         self.reward_feedback_grad = bool(reward_feedback_grad)
         self.action_dim = int(np.prod(action_space.shape))
         self._build(lr_schedule)
@@ -158,11 +148,11 @@ class TADPolicy(BasePolicy):
             embed_size=self.embed_size,
             reward_target=self.reward_target,  # type: ignore[arg-type]
             compile=self.compile_rollouts,
+            loss_config=self.world_model_kwargs,
         )
         self.behavior = Behavior(
-            feat_dim, self.action_dim, self.hidden_size, self.actor_layers, self.actor_dist, self.actor_lr,
-            self.critic_lr, self.actor_entropy, self.target_entropy, self.entropy_lr, self.optimizer_class,
-            self.optimizer_kwargs, self.reward_feedback_grad,
+            feat_dim, self.action_dim, self.hidden_size, self.actor_layers, self.actor_dist, self.behavior_kwargs,
+            self.optimizer_class, self.optimizer_kwargs, self.reward_feedback_grad,
         )  # fmt: skip
         self.wm_optimizer = self.optimizer_class(self.world_model.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
         # SB3 code that looks for `policy.optimizer` (e.g. learning-rate logging) finds the world model's.
@@ -191,11 +181,8 @@ class TADPolicy(BasePolicy):
             embed_size=self.embed_size,
             task_head_hidden=self.task_head_hidden,
             task_embed_dim=self.task_embed_dim,
-            actor_lr=self.actor_lr,
-            critic_lr=self.critic_lr,
-            actor_entropy=self.actor_entropy,
-            target_entropy=self.target_entropy,
-            entropy_lr=self.entropy_lr,
+            world_model_kwargs=config_dict(self.world_model.loss_config),
+            behavior_kwargs=config_dict(self.behavior.config),
             reward_feedback_grad=self.reward_feedback_grad,
             compile=self.compile_rollouts,
             optimizer_class=self.optimizer_class,

@@ -3,10 +3,11 @@
 One update (CleanRL-style, see :meth:`TAD.train`):
 
 1. sample ``batch_size`` sequences of ``seq_len`` rows, balanced over training tasks (the paper's M buffers);
-2. world model: reconstruction + reward + continue + KL (balanced, free nats) + ``task_loss_weight`` x task term;
-3. behaviour (:class:`sb3_tad.behavior.Behavior`): imagine ``imagination_horizon`` steps with the actor from
-   ``imagination_batch`` random posterior states; the actor maximises lambda-returns by backpropagating through
-   the dynamics, the critic regresses them.
+2. world model: reconstruction + reward + continue + KL (balanced, free nats; ``world_model_kwargs``) + the
+   weighted task term (``task_loss``, ``task_loss_kwargs``);
+3. behaviour (:class:`sb3_tad.behavior.Behavior`, ``behavior_kwargs``): imagine ``imagination_horizon`` steps with
+   the actor from ``imagination_batch`` random posterior states; the actor maximises lambda-returns by
+   backpropagating through the dynamics, the critic regresses them.
 
 Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step rewards about -3..+10):
 
@@ -17,7 +18,8 @@ Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step
 * learning rates 6e-4 (world model, Dreamer), 2e-4 (actor), 3e-4 (critic), Adam eps 1e-5, clip 100;
 * the continue head sets imagined discounts only once a true termination has been stored (the suite's ids
   only truncate; an imperfect continue head would let negative-reward tasks "gain" from predicted endings);
-* exploration: actions sampled from the actor (``exploration_noise`` adds dreamer-pytorch's Gaussian noise).
+* exploration: actions sampled from the actor; SB3's ``action_noise`` adds noise on top (dreamer-pytorch's Gaussian
+  collection noise is ``action_noise=NormalActionNoise(0, 0.3)``; rl-zoo: ``noise_type: normal``, ``noise_std``).
 """
 
 from __future__ import annotations
@@ -44,12 +46,14 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
-from sb3_tad.behavior import ImaginationSettings, NonFiniteLossError, check_finite
+from sb3_tad.behavior import BehaviorConfig, NonFiniteLossError, check_finite
 from sb3_tad.buffers import TaskSequenceReplayBuffer
 from sb3_tad.checkpoints import AtomicCheckpointMixin
+from sb3_tad.config import check_choice, check_positive_int
+from sb3_tad.legacy import LegacyCheckpointMixin
 from sb3_tad.policies import TADPolicy
-from sb3_tad.task_losses import SC_POSITIVES, TASK_LOSS_KINDS, task_term
-from sb3_tad.world_model import REWARD_INPUTS, REWARD_TARGETS, observation_layout
+from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskLossConfig, task_term
+from sb3_tad.world_model import WorldModelLossConfig, observation_layout
 from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is_reward_informed
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
@@ -95,12 +99,15 @@ def _describe_distribution(env_id: str | None, distribution: Any) -> str:
     return f"{env_id or type(distribution).__name__} ({distribution.n_train} train tasks: {names}{more})"
 
 
-class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
+class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
     """Task Aware Dreamer: a reward-informed Dreamer whose latent is trained to recognise the task.
 
     Variants are flags: ``task_loss`` (``"ce"`` TAD-CE, ``"sc"`` TAD-SC, ``"param"`` TAD-Continuous, ``None``)
-    and ``reward_input`` (``"gru"`` the paper's Eq. 5, ``"posterior"`` the authors' code, ``"none"``);
-    :class:`Dreamer` and :class:`DreamerWithReward` are this class with other defaults.
+    and ``reward_input`` (``"gru"`` the paper's Eq. 5, ``"posterior"`` the authors' code, ``None``); ``None`` turns
+    either off. :class:`Dreamer` and :class:`DreamerWithReward` are this class with other defaults. Settings are
+    grouped SB3-style: network shape (and ``reward_target``) in ``policy_kwargs``, the world-model loss in
+    ``world_model_kwargs``, the task term in ``task_loss_kwargs``, behaviour learning in ``behavior_kwargs``; each
+    group is a dict (or its dataclass) validated by the unit that reads it, and an unknown key raises ``ValueError``.
 
     :param policy: ``"MultiInputPolicy"`` (aliases ``"MlpPolicy"``, ``"CnnPolicy"``; the encoder follows the
         observation space) or a policy class. An env id as the only argument (``TAD("TadCheetahSpeed-v0")``) works too.
@@ -112,47 +119,27 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
     :param seq_len: rows per sequence
     :param tau: EMA rate of the slow target critic per update
     :param gamma: discount of imagined returns
-    :param lambda_: TD(lambda) parameter of imagined returns
     :param train_freq: update every ``train_freq`` env steps (SB3 semantics, int or ``(n, "step"|"episode")``)
     :param gradient_steps: updates per ``train_freq`` (``-1``: as many as env steps collected)
-    :param imagination_horizon: imagined steps per start state
-    :param imagination_batch: posterior states (drawn at random from the batch) that start imagination
-    :param task_loss: task term kind: ``"ce"``, ``"sc"``, ``"param"`` or ``None``
-    :param task_loss_weight: weight of the task term in the world-model loss
-    :param sc_temperature: temperature of the supervised contrastive loss (0.1 in the paper)
-    :param sc_positives: supervised contrastive form: ``"pooled"`` (all B x T steps, every same-task step a
-        positive) or ``"per_step"`` (the authors': per time step across the batch, one positive per anchor)
-    :param reward_input: ``"gru"``, ``"posterior"`` or ``"none"``: the route by which the latent reads rewards
-    :param reward_target: ``"arrival"`` (the reward head predicts the reward of arriving at a row, the latent reads
-        the reward one row back) or ``"next"`` (the latent reads the reward that arrives with the observation, the
-        paper's Eq. 5 indexing; the head predicts the next one, the authors' code); see :mod:`sb3_tad.world_model`
-    :param free_nats: floor, per step, of the KL term that regularises the posterior (the prior's term is not
-        floored; see :meth:`sb3_tad.world_model.WorldModel.loss`)
-    :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing, ``kl_form="balanced"``)
-    :param kl_scale: KL weight
-    :param kl_form: ``"balanced"`` (above) or ``"plain"``: ``max(KL, free_nats)`` into prior and posterior alike,
-        dreamer-pytorch's and the authors' form (they use 3 free nats, unit reconstruction and reward weights and a
-        task weight of 0.1-0.5: with this class's 0.5-weighted reconstruction and reward terms, ``kl_scale=0.5`` and
-        half their task weight give the same balance)
-    :param actor_lr: actor learning rate
-    :param critic_lr: critic learning rate
-    :param actor_entropy: entropy bonus weight (returns are normalised, so this is scale-free), or ``"auto"`` /
-        ``"auto_<init>"`` (SB3 SAC's ``ent_coef`` convention): a coefficient learned so that the actor's entropy stays
-        near ``target_entropy``, starting at 1 (or ``<init>``). A fixed small weight lets the tanh actor saturate:
-        once its pre-tanh means are a few units large, tanh' ~ 0 starves the return gradient and a constant action
-        sticks; the learned coefficient rises as the entropy falls and pulls the means back.
-    :param target_entropy: entropy target of ``actor_entropy="auto"``; ``"auto"`` is ``-action_dim`` (SAC's default)
-    :param entropy_lr: learning rate of the learned coefficient (``actor_lr`` when None). SAC moves its coefficient
-        once per env step; at one update per ``train_freq`` steps the same rate needs a ``train_freq`` times larger lr.
-    :param grad_clip: gradient-norm clip of all three optimisers
-    :param exploration_noise: std of Gaussian noise added to sampled actions while collecting (0: sampling only)
-    :param n_tasks: number of training tasks; inferred from ``env.unwrapped.task_distribution`` when None
-    :param task_param_dim: task vector size; inferred from the task distribution when None
-    :param action_noise: SB3 action noise added while collecting (in ``[-1, 1]`` units)
+    :param task_loss: task term kind: ``"ce"``, ``"sc"``, ``"param"`` or ``None`` (no task term)
+    :param reward_input: ``"gru"``, ``"posterior"`` or ``None``: the route by which the latent reads rewards
+        (:mod:`sb3_tad.rssm`; ``None``: it reads none)
+    :param grad_clip: gradient-norm clip of the world model's, the actor's and the critic's optimisers
+    :param world_model_kwargs: the world-model loss (:class:`sb3_tad.world_model.WorldModelLossConfig`):
+        ``free_nats``, ``kl_balance``, ``kl_scale``, ``kl_form``, ``reward_scale``, ``continue_scale``
+    :param task_loss_kwargs: the task term (:class:`sb3_tad.task_losses.TaskLossConfig`): ``weight``,
+        ``sc_temperature``, ``sc_positives``, and ``n_tasks`` / ``task_param_dim`` where the env has no
+        ``task_distribution`` to infer them from
+    :param behavior_kwargs: behaviour learning (:class:`sb3_tad.behavior.BehaviorConfig`): ``actor_lr``,
+        ``critic_lr``, ``actor_entropy``, ``target_entropy``, ``entropy_lr``, ``lambda_``, ``imagination_horizon``,
+        ``imagination_batch``
+    :param action_noise: SB3 action noise added while collecting (in ``[-1, 1]`` units), e.g.
+        ``NormalActionNoise(np.zeros(action_dim), 0.3 * np.ones(action_dim))``
     :param replay_buffer_kwargs: extra arguments of :class:`sb3_tad.buffers.TaskSequenceReplayBuffer`
     :param policy_kwargs: :class:`sb3_tad.policies.TADPolicy` arguments (``deter_size``, ``stoch_size``,
-        ``hidden_size``, ``cnn_depth``, ``task_head_hidden``, ``task_embed_dim``, ``compile`` (default True:
-        ``torch.compile`` of the training rollouts; ``SB3_TAD_COMPILE=0`` turns it off), ...)
+        ``hidden_size``, ``cnn_depth``, ``reward_target``, ``actor_dist``, ``actor_layers``, ``task_head_hidden``,
+        ``task_embed_dim``, ``compile`` (default False: ``torch.compile`` of the training rollouts;
+        ``SB3_TAD_COMPILE=1``/``0`` overrides it), ...)
     :param stats_window_size: episodes averaged in ``rollout/`` logs
     :param tensorboard_log: tensorboard log folder
     :param verbose: 0, 1 or 2
@@ -180,30 +167,14 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         seq_len: int = 32,
         tau: float = 0.02,
         gamma: float = 0.99,
-        lambda_: float = 0.95,
         train_freq: int | tuple[int, str] = 5,
         gradient_steps: int = 1,
-        imagination_horizon: int = 15,
-        imagination_batch: int = 256,
         task_loss: str | None = "ce",
-        task_loss_weight: float = 1.0,
-        sc_temperature: float = 0.1,
-        sc_positives: str = "pooled",
-        reward_input: str = "gru",
-        reward_target: str = "arrival",
-        free_nats: float = 1.0,
-        kl_balance: float = 0.8,
-        kl_scale: float = 1.0,
-        kl_form: str = "balanced",
-        actor_lr: float = 2e-4,
-        critic_lr: float = 3e-4,
-        actor_entropy: float | str = 3e-4,
-        target_entropy: float | str = "auto",
-        entropy_lr: float | None = None,
+        reward_input: str | None = "gru",
         grad_clip: float = 100.0,
-        exploration_noise: float = 0.0,
-        n_tasks: int | None = None,
-        task_param_dim: int | None = None,
+        world_model_kwargs: dict[str, Any] | WorldModelLossConfig | None = None,
+        task_loss_kwargs: dict[str, Any] | TaskLossConfig | None = None,
+        behavior_kwargs: dict[str, Any] | BehaviorConfig | None = None,
         action_noise: ActionNoise | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -221,17 +192,11 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             # Resolve the alias here: SB3 refuses the names "MlpPolicy"/"CnnPolicy" on Dict spaces, but TAD's
             # single policy picks its encoders from the (always Dict) observation space.
             policy = self._get_policy_from_name(policy)
-        if task_loss not in TASK_LOSS_KINDS:
-            raise ValueError(f"task_loss must be one of {TASK_LOSS_KINDS}, got {task_loss!r}")
-        if sc_positives not in SC_POSITIVES:
-            raise ValueError(f"sc_positives must be one of {SC_POSITIVES}, got {sc_positives!r}")
-        if reward_input not in REWARD_INPUTS:
-            raise ValueError(f"reward_input must be one of {REWARD_INPUTS}, got {reward_input!r}")
-        if reward_target not in REWARD_TARGETS:
-            raise ValueError(f"reward_target must be one of {REWARD_TARGETS}, got {reward_target!r}")
-        for name, value in (("seq_len", seq_len), ("batch_size", batch_size), ("imagination_horizon", imagination_horizon), ("imagination_batch", imagination_batch)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        check_choice("task_loss", task_loss, TASK_LOSS_KINDS)
+        check_positive_int("seq_len", seq_len)
+        check_positive_int("batch_size", batch_size)
+        # reward_input, world_model_kwargs and behavior_kwargs are validated by the policy's parts that read them
+        self.task_loss_config = TaskLossConfig.build(task_loss_kwargs)
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -257,30 +222,15 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             supported_action_spaces=None,  # checked below with a clearer message
         )
         self.seq_len = int(seq_len)
-        self.lambda_ = lambda_
-        self.imagination_horizon = int(imagination_horizon)
-        self.imagination_batch = int(imagination_batch)
         self.task_loss = task_loss
-        self.task_loss_weight = task_loss_weight
-        self.sc_temperature = sc_temperature
-        self.sc_positives = sc_positives
         self.reward_input = reward_input
-        self.reward_target = reward_target
-        self.free_nats = free_nats
-        self.kl_balance = kl_balance
-        self.kl_scale = kl_scale
-        if kl_form not in ("balanced", "plain"):
-            raise ValueError(f"kl_form must be 'balanced' or 'plain', got {kl_form!r}")
-        self.kl_form = kl_form
-        self.actor_lr = actor_lr
-        self.critic_lr = critic_lr
-        self.actor_entropy = actor_entropy
-        self.target_entropy = target_entropy
-        self.entropy_lr = entropy_lr
         self.grad_clip = grad_clip
-        self.exploration_noise = exploration_noise
-        self.n_tasks = n_tasks
-        self.task_param_dim = task_param_dim
+        self.world_model_kwargs = world_model_kwargs or {}
+        self.task_loss_kwargs = task_loss_kwargs or {}
+        self.behavior_kwargs = behavior_kwargs or {}
+        # resolved from task_loss_kwargs or the env's task distribution (_check_env)
+        self.n_tasks = self.task_loss_config.n_tasks
+        self.task_param_dim = self.task_loss_config.task_param_dim
         self._last_state: tuple[np.ndarray, ...] | None = None
         self._seen_terminal = False  # whether replay holds a true termination (then imagination uses the continue head)
         # Profilers' hook: called with "world_model" before each update's model step, then by Behavior.update with
@@ -338,8 +288,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         if self.task_loss is not None and dist is None and self.n_tasks <= 1:
             raise ValueError(
                 f"task_loss={self.task_loss!r} needs task labels from info['task_id'] (a tad_envs task distribution), "
-                "but the env has no `task_distribution`; use task_loss=None (Dreamer), a tad_envs env, or pass n_tasks "
-                "(and task_param_dim) for an env whose infos carry 'task_id' (and 'task_vector')"
+                "but the env has no `task_distribution`; use task_loss=None (Dreamer), a tad_envs env, or pass task_loss_kwargs=dict(n_tasks=...) "
+                "(and task_param_dim=...) for an env whose infos carry 'task_id' (and 'task_vector')"
             )
         if self.task_loss == "param" and self.task_param_dim < 1:
             raise ValueError("task_loss='param' needs a task parameter vector (task_param_dim >= 1, info['task_vector'])")
@@ -361,6 +311,8 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self._task_signature = task_signature(dist)
 
     def _setup_model(self) -> None:
+        self._upgrade_legacy_attributes()  # a checkpoint from before the grouped settings (sb3_tad.legacy)
+        self.task_loss_config = TaskLossConfig.build(self.task_loss_kwargs)
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         assert self.n_tasks is not None and self.task_param_dim is not None, "n_tasks is set when an env is given"
@@ -385,51 +337,19 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             task_param_dim=self.task_param_dim,
             task_loss=self.task_loss,
             reward_input=self.reward_input,
-            reward_target=self.reward_target,
-            actor_lr=self.actor_lr,
-            critic_lr=self.critic_lr,
-            actor_entropy=self.actor_entropy,
-            target_entropy=self.target_entropy,
-            entropy_lr=self.entropy_lr,
+            world_model_kwargs=self.world_model_kwargs,
+            behavior_kwargs=self.behavior_kwargs,
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)
         self._convert_train_freq()
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_last_state", "update_probe"]
+        return [*super()._excluded_save_params(), "_last_state", "update_probe", "task_loss_config"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         optimizers = [f"policy.behavior.{name}" for name in self.policy.behavior.optimizers()]
         return ["policy", "policy.wm_optimizer", *optimizers], []
-
-    # Checkpoints saved before behaviour learning had its own module (sb3_tad.behavior) name its parts directly on
-    # the policy; set_parameters renames them, so those files keep loading.
-    _LEGACY_POLICY_PREFIXES = ("actor.", "critic.", "critic_target.", "return_normalizer.")
-    _LEGACY_OPTIMIZERS = {
-        "policy.actor_optimizer": "policy.behavior.actor_optimizer",
-        "policy.critic_optimizer": "policy.behavior.critic_optimizer",
-        "entropy_coef_optimizer": "policy.behavior.entropy_optimizer",
-    }
-
-    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
-        """SB3's ``set_parameters``; also accepts the parameter names of checkpoints from before ``policy.behavior``."""
-        if isinstance(load_path_or_dict, dict) and "policy" in load_path_or_dict:
-            params = dict(load_path_or_dict)
-            params["policy"] = {
-                (f"behavior.{k}" if k.startswith(self._LEGACY_POLICY_PREFIXES) else k): v for k, v in params["policy"].items()
-            }
-            legacy = False
-            for old, new in self._LEGACY_OPTIMIZERS.items():
-                if old in params:
-                    params[new] = params.pop(old)
-                    legacy = True
-            coef = self.policy.behavior.log_entropy_coef
-            if legacy and coef is not None and "behavior.log_entropy_coef" not in params["policy"]:
-                # the old layout kept it outside the policy, in pytorch_variables, which SB3 loads next
-                params["policy"]["behavior.log_entropy_coef"] = coef.detach().clone()
-            load_path_or_dict = params
-        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
 
     @property
     def log_entropy_coef(self) -> th.nn.Parameter | None:
@@ -511,8 +431,6 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             )
         if self.num_timesteps < learning_starts:
             scaled = self.policy.scale_action(np.array([self.action_space.sample() for _ in range(n_envs)]))
-        elif self.exploration_noise > 0:
-            scaled = scaled + self.exploration_noise * np.random.randn(*scaled.shape)
         if action_noise is not None:
             scaled = scaled + action_noise()
         scaled = np.clip(scaled, -1.0, 1.0).astype(np.float32).reshape(n_envs, -1)
@@ -558,10 +476,7 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
         self._update_learning_rate(self.policy.wm_optimizer)
         logs: dict[str, list[float]] = defaultdict(list)
         probe = self.update_probe
-        settings = ImaginationSettings(
-            self.imagination_horizon, self.imagination_batch, self.gamma, self.lambda_, self.tau, self.grad_clip,
-            use_continue=self._seen_terminal,
-        )
+        settings = self.policy.behavior.imagination_settings(self.gamma, self.tau, self.grad_clip, self._seen_terminal)
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, self.seq_len)
             if probe is not None:
@@ -593,22 +508,19 @@ class TAD(AtomicCheckpointMixin, OffPolicyAlgorithm):
             data.rewards,
             data.is_first,
             data.is_terminal,
-            free_nats=self.free_nats,
-            kl_balance=self.kl_balance,
-            kl_scale=self.kl_scale,
-            kl_form=self.kl_form,
         )
         feat = wm.features(out.states.deter, out.states.stoch)
         terms = dict(out.terms)
         total = out.total
         if self.task_loss is not None:
             assert wm.task_head is not None
+            cfg = self.task_loss_config
             t_loss, t_metrics = task_term(
-                self.task_loss, wm.task_head(feat), data.task_id, data.task_params, temperature=self.sc_temperature,
-                positives=self.sc_positives,
+                self.task_loss, wm.task_head(feat), data.task_id, data.task_params, temperature=cfg.sc_temperature,
+                positives=cfg.sc_positives,
             )
             terms["task"] = t_loss
-            total = total + self.task_loss_weight * t_loss
+            total = total + cfg.weight * t_loss
             if "task_accuracy" in t_metrics:
                 logs["task_accuracy"].append(t_metrics["task_accuracy"])
         terms["world_model"] = total
@@ -654,7 +566,7 @@ class Dreamer(TAD):
     Takes every :class:`TAD` argument; only the defaults of ``task_loss`` and ``reward_input`` differ.
     """
 
-    def __init__(self, policy: str | type[TADPolicy] = "MultiInputPolicy", env: GymEnv | str | None = None, task_loss: str | None = None, reward_input: str = "none", **kwargs: Any) -> None:
+    def __init__(self, policy: str | type[TADPolicy] = "MultiInputPolicy", env: GymEnv | str | None = None, task_loss: str | None = None, reward_input: str | None = None, **kwargs: Any) -> None:
         super().__init__(policy, env, task_loss=task_loss, reward_input=reward_input, **kwargs)
 
 
@@ -664,5 +576,5 @@ class DreamerWithReward(TAD):
     Takes every :class:`TAD` argument; only the defaults of ``task_loss`` and ``reward_input`` differ.
     """
 
-    def __init__(self, policy: str | type[TADPolicy] = "MultiInputPolicy", env: GymEnv | str | None = None, task_loss: str | None = None, reward_input: str = "gru", **kwargs: Any) -> None:
+    def __init__(self, policy: str | type[TADPolicy] = "MultiInputPolicy", env: GymEnv | str | None = None, task_loss: str | None = None, reward_input: str | None = "gru", **kwargs: Any) -> None:
         super().__init__(policy, env, task_loss=task_loss, reward_input=reward_input, **kwargs)

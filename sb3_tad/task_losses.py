@@ -25,14 +25,55 @@ Every loss accepts tensors with any leading dims (e.g. ``(B, T, D)``) and flatte
 optional mask over those leading dims (nonzero = the step counts).
 """
 
+from __future__ import annotations
+
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import torch as th
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_tad.config import build_config, check_choice, check_number, check_positive_int
+
 TASK_LOSS_KINDS = ("ce", "sc", "param", None)
 SC_POSITIVES = ("pooled", "per_step")
+
+
+@dataclass(frozen=True)
+class TaskLossConfig:
+    """The task term's settings (``task_loss_kwargs`` of :class:`sb3_tad.TAD`; the kind is ``task_loss`` itself).
+
+    :param weight: weight of the task term in the world-model loss
+    :param sc_temperature: temperature of the supervised contrastive loss (0.1 in the paper)
+    :param sc_positives: supervised contrastive form: ``"pooled"`` (all B x T steps, every same-task step a
+        positive) or ``"per_step"`` (the authors': per time step across the batch, one positive per anchor)
+    :param n_tasks: number of training tasks (the labels of ``info["task_id"]``); inferred from the env's
+        ``task_distribution`` when None
+    :param task_param_dim: task vector size (``info["task_vector"]``); inferred from the task distribution when None
+    """
+
+    weight: float = 1.0
+    sc_temperature: float = 0.1
+    sc_positives: str = "pooled"
+    n_tasks: int | None = None
+    task_param_dim: int | None = None
+
+    def __post_init__(self) -> None:
+        check_number("weight", self.weight, low=0.0)
+        check_number("sc_temperature", self.sc_temperature, low=0.0, open_low=True)
+        check_choice("sc_positives", self.sc_positives, SC_POSITIVES)
+        if self.n_tasks is not None:
+            check_positive_int("n_tasks", self.n_tasks)
+        if self.task_param_dim is not None and self.task_param_dim != 0:
+            check_positive_int("task_param_dim", self.task_param_dim)
+
+    @classmethod
+    def build(cls, value: TaskLossConfig | Mapping[str, Any] | None) -> TaskLossConfig:
+        """From ``task_loss_kwargs`` (a dict, an instance or None); unknown keys raise ``ValueError``."""
+        return build_config(cls, value, "task_loss_kwargs")
 
 
 def _flatten(values: th.Tensor, name: str, min_dim: int = 2) -> th.Tensor:

@@ -55,7 +55,7 @@ def test_throughput_rejects_unknown_config(tmp_path: Path) -> None:
 
 def test_time_to_result_tiny_writes_and_resumes(tmp_path: Path) -> None:
     tiny = {
-        "learning_starts": 20, "batch_size": 2, "seq_len": 4, "imagination_batch": 4, "imagination_horizon": 3,
+        "learning_starts": 20, "batch_size": 2, "seq_len": 4, "behavior_kwargs": {"imagination_batch": 4, "imagination_horizon": 3},
         "policy_kwargs": {"deter_size": 8, "stoch_size": 4, "hidden_size": 8},
     }  # fmt: skip
     args = [
@@ -128,7 +128,7 @@ def test_reward_shortcut_action_sensitivity_tells_a_blind_model(tmp_path: Path) 
 
     from sb3_tad import TAD, Dreamer
 
-    tiny = dict(learning_starts=60, batch_size=4, seq_len=8, train_freq=10, imagination_batch=16, policy_kwargs=dict(deter_size=8, stoch_size=4, hidden_size=8))
+    tiny = dict(learning_starts=60, batch_size=4, seq_len=8, train_freq=10, behavior_kwargs=dict(imagination_batch=16), policy_kwargs=dict(deter_size=8, stoch_size=4, hidden_size=8))
     model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **tiny)
     model.learn(120)
     model.save_replay_buffer(tmp_path / "replay.pkl")

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from stable_baselines3.common import save_util
-from tests.presets import TINY_TAD
+from tests.presets import TINY_TAD, with_settings
 from tests.toy_envs import ToySpeedEnv
 
 from sb3_tad import TAD
 from tad_envs.wrappers import RewardObservationWrapper
 
-TINY = {**TINY_TAD, "learning_starts": 30, "imagination_batch": 8, "buffer_size": 500}
+TINY = with_settings(TINY_TAD, learning_starts=30, buffer_size=500, behavior_kwargs=dict(imagination_batch=8))
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +114,7 @@ def test_checkpoints_from_before_the_behavior_module_load(tmp_path):
 
     import torch as th
 
-    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", **TINY)
+    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(TINY, behavior_kwargs=dict(actor_entropy="auto_0.1")))
     m.learn(60)
     m.save(tmp_path / "new.zip")
     legacy = tmp_path / "legacy.zip"
@@ -144,3 +144,58 @@ def test_checkpoints_from_before_the_behavior_module_load(tmp_path):
         np.testing.assert_array_equal(got, want)
     assert loaded.log_entropy_coef is not None and float(loaded.log_entropy_coef) == float(m.log_entropy_coef)
     assert loaded.policy.behavior.entropy_optimizer.state_dict()["state"]
+
+
+def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):
+    """A zip whose ``data`` holds the flat settings of before the grouped kwargs (``free_nats``, ``actor_lr``,
+    ``imagination_batch``, ``task_loss_weight``, ``reward_target``, ``exploration_noise``, ``reward_input="none"``)
+    loads with each setting in its group, and acts like the model it saved."""
+    import zipfile
+
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from sb3_tad import Dreamer
+
+    m = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(
+        TINY, world_model_kwargs=dict(free_nats=2.0), behavior_kwargs=dict(actor_lr=1e-4, lambda_=0.9),
+        policy_kwargs=dict(reward_target="next"),
+    ))  # fmt: skip
+    m.learn(60)
+    m.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as src:
+        members = {name: src.read(name) for name in src.namelist()}
+    data = save_util.json_to_data(members["data"].decode())
+    assert data["reward_input"] is None and "reward_target" not in data
+    for group in ("world_model_kwargs", "task_loss_kwargs", "behavior_kwargs"):
+        del data[group]
+    policy_kwargs = dict(data["policy_kwargs"])
+    policy_kwargs.pop("reward_target")
+    data.update(
+        policy_kwargs=policy_kwargs, reward_input="none", reward_target="next", exploration_noise=0.3,
+        free_nats=2.0, kl_balance=0.8, kl_scale=1.0, kl_form="balanced",
+        task_loss_weight=0.5, sc_temperature=0.1, sc_positives="pooled",
+        actor_lr=1e-4, critic_lr=3e-4, actor_entropy=3e-4, target_entropy="auto", entropy_lr=None, lambda_=0.9,
+        imagination_horizon=4, imagination_batch=8,
+    )  # fmt: skip
+    members["data"] = save_util.data_to_json(data).encode()
+    with zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for name, raw in members.items():
+            dst.writestr(name, raw)
+
+    loaded = type(m).load(tmp_path / "old.zip", env=ToySpeedEnv())
+    assert loaded.reward_input is None and "free_nats" not in loaded.__dict__ and "exploration_noise" not in loaded.__dict__
+    wm, behavior = loaded.policy.world_model, loaded.policy.behavior
+    assert wm.loss_config.free_nats == 2.0 and wm.reward_target == "next" and wm.rssm.reward_input is None
+    assert behavior.config.actor_lr == 1e-4 and behavior.config.lambda_ == 0.9 and behavior.config.imagination_batch == 8
+    assert loaded.task_loss_config.weight == 0.5
+    assert isinstance(loaded.action_noise, NormalActionNoise) and np.allclose(loaded.action_noise._sigma, 0.3)
+    obs = {k: np.asarray(v, dtype=np.float32)[None] for k, v in RewardObservationWrapper(ToySpeedEnv()).reset(seed=1)[0].items()}
+    state_m = state_l = None
+    for _ in range(3):  # a few recurrent steps: the filtered latents must agree too
+        want, state_m = m.predict(obs, state=state_m, deterministic=True)
+        got, state_l = loaded.predict(obs, state=state_l, deterministic=True)
+        np.testing.assert_array_equal(got, want)
+    loaded.learn(20, reset_num_timesteps=False)  # and it trains on
+    loaded.save(tmp_path / "resaved.zip")
+    again = type(m).load(tmp_path / "resaved.zip")
+    assert again.policy.world_model.loss_config.free_nats == 2.0 and again.reward_input is None

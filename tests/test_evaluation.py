@@ -223,8 +223,8 @@ def test_command_prints_the_table_for_a_tiny_saved_model(tmp_path, capsys):
 def test_tad_is_evaluated_through_its_reward_observation():
     from sb3_tad.tad import TAD
 
-    model = TAD("MultiInputPolicy", toy_train(), learning_starts=10, batch_size=2, seq_len=4, imagination_batch=4,
-                imagination_horizon=2, buffer_size=200, seed=0,
+    model = TAD("MultiInputPolicy", toy_train(), learning_starts=10, batch_size=2, seq_len=4,
+                behavior_kwargs=dict(imagination_batch=4, imagination_horizon=2), buffer_size=200, seed=0,
                 policy_kwargs={"deter_size": 8, "stoch_size": 4, "hidden_size": 8})
     result = evaluate_task_distribution(model, toy, split="test", n_episodes=1, few_shot_episodes=1)
     assert [t.returns.shape for t in result.tasks] == [(1, 2)] * len(TEST_SPEEDS)
@@ -256,8 +256,8 @@ def test_make_eval_env_is_the_one_call_route_to_evaluate_policy():
     from sb3_tad.experiments.evaluation import make_eval_env
     from sb3_tad.tad import TAD
 
-    model = TAD("MultiInputPolicy", toy_train(), learning_starts=10, batch_size=2, seq_len=4, imagination_batch=4,
-                imagination_horizon=2, buffer_size=200, seed=0,
+    model = TAD("MultiInputPolicy", toy_train(), learning_starts=10, batch_size=2, seq_len=4,
+                behavior_kwargs=dict(imagination_batch=4, imagination_horizon=2), buffer_size=200, seed=0,
                 policy_kwargs={"deter_size": 8, "stoch_size": 4, "hidden_size": 8})
     with pytest.raises(ValueError, match="RewardObservationWrapper.*make_eval_env"):
         evaluate_policy(model, Monitor(toy_test()), n_eval_episodes=1)  # the bare env lacks the previous reward

@@ -22,8 +22,8 @@ TINY = {
     "sac": {"learning_starts": 20, "buffer_size": 500, "batch_size": 16, "policy_kwargs": "dict(net_arch=[16])"},
     "ppo": {"n_envs": 1, "n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": "dict(net_arch=[16])",
             "normalize": True},
-    "tad": {"learning_starts": 20, "buffer_size": 500, "batch_size": 2, "seq_len": 4, "imagination_batch": 8,
-            "imagination_horizon": 3, "train_freq": 10, "policy_kwargs": "dict(deter_size=16, stoch_size=4, hidden_size=16)"},
+    "tad": {"learning_starts": 20, "buffer_size": 500, "batch_size": 2, "seq_len": 4,
+            "behavior_kwargs": {"imagination_batch": 8, "imagination_horizon": 3}, "train_freq": 10, "policy_kwargs": "dict(deter_size=16, stoch_size=4, hidden_size=16)"},
 }
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 toy = functools.partial(PointSpeedEnv, episode_steps=20)
@@ -187,8 +187,8 @@ def test_speed_vs_time_per_task(tmp_path):
 def _tiny_tad(env):
     from sb3_tad.tad import TAD
 
-    return TAD("MultiInputPolicy", env, learning_starts=10, batch_size=2, seq_len=4, imagination_batch=4,
-               imagination_horizon=2, buffer_size=200, seed=0,
+    return TAD("MultiInputPolicy", env, learning_starts=10, batch_size=2, seq_len=4,
+               behavior_kwargs=dict(imagination_batch=4, imagination_horizon=2), buffer_size=200, seed=0,
                policy_kwargs={"deter_size": 8, "stoch_size": 4, "hidden_size": 8, "cnn_depth": 4})
 
 

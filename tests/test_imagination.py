@@ -13,7 +13,7 @@ from sb3_tad import TAD
 from sb3_tad.world_model import WorldModel, run_mlp, symlog
 
 B, T, A, H = 3, 7, 2, 5
-ROUTES = [(r, t) for r in ("gru", "posterior", "none") for t in ("arrival", "next")]
+ROUTES = [(r, t) for r in ("gru", "posterior", None) for t in ("arrival", "next")]
 
 
 def _space() -> spaces.Dict:
@@ -62,7 +62,7 @@ def test_reward_head_never_sees_its_own_target(reward_input, reward_target):
         g = th.zeros_like(rewards) if g is None else g
         assert float(g[:, t + shift].abs().max()) == 0.0, f"row {t}'s head output depends on its target rewards[:, {t + shift}]"
         reads_rewards = reads_rewards or bool(g.abs().sum() > 0)
-    assert reads_rewards == (reward_input != "none"), "a reward-informed latent must read some earlier reward"
+    assert reads_rewards == (reward_input is not None), "a reward-informed latent must read some earlier reward"
 
     # the loss regresses the head on that target, masked where it does not exist
     with th.no_grad():
@@ -155,7 +155,8 @@ def test_fed_back_rewards_keep_their_gradient_when_asked(reward_target):
 def test_tad_imagines_from_the_start_rows_reward(reward_input, reward_target, tiny_tad_kwargs, toy_env):
     """TAD's update starts imagination from posterior states of the replayed batch, each with the reward of its
     own row; fails if the start rewards are zeroed, shuffled or taken from another row."""
-    model = TAD("MultiInputPolicy", toy_env, seed=0, reward_input=reward_input, reward_target=reward_target, **tiny_tad_kwargs)
+    tiny_tad_kwargs["policy_kwargs"]["reward_target"] = reward_target
+    model = TAD("MultiInputPolicy", toy_env, seed=0, reward_input=reward_input, **tiny_tad_kwargs)
     model.learn(100)
     wm = model.policy.world_model
     seen: dict = {}

@@ -25,7 +25,7 @@ def _obs_space(keys: int = 2) -> spaces.Dict:
 
 
 def _policy(
-    reward_input: str, keys: int = 2, embed_size: int | None = None, reward_target: str = "arrival",
+    reward_input: str | None, keys: int = 2, embed_size: int | None = None, reward_target: str = "arrival",
     actor_dist: str = "tanh_normal",
 ) -> TADPolicy:
     th.manual_seed(0)
@@ -71,7 +71,7 @@ def _reference_step(policy: TADPolicy, obs: dict[str, np.ndarray], state, starts
     return policy.unscale_action(scaled), (deter.numpy(), stoch.numpy(), scaled, reward_now.numpy())
 
 
-@pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
+@pytest.mark.parametrize("reward_input", ["gru", "posterior", None])
 @pytest.mark.parametrize("deterministic", [True, False])
 @pytest.mark.parametrize("n_envs,keys", [(1, 1), (3, 2)])
 @pytest.mark.parametrize("reward_target,actor_dist", [("arrival", "tanh_normal"), ("next", "dreamer"), ("next", "bounded_normal")])

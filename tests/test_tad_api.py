@@ -13,7 +13,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
-from tests.presets import TINY_TAD
+from tests.presets import TINY_TAD, with_settings
 from tests.toy_envs import TOY_ENV_ID, NoTaskEnv, NonFiniteEnv, ToyDictSpeedEnv, ToyPixelSpeedEnv, ToySpeedEnv, register_toy_envs
 
 from sb3_tad import TAD, Dreamer, DreamerWithReward
@@ -78,7 +78,7 @@ def test_variant_learn_predict_save_load_evaluate(name, tmp_path):
 def test_variant_flags():
     assert (Dreamer.__mro__[1], Dreamer("MultiInputPolicy", ToySpeedEnv(), **TINY).task_loss) == (TAD, None)
     d = Dreamer("MultiInputPolicy", ToySpeedEnv(), **TINY)
-    assert d.reward_input == "none" and d.policy.world_model.task_head is None
+    assert d.reward_input is None and d.policy.world_model.task_head is None
     dr = DreamerWithReward("MultiInputPolicy", ToySpeedEnv(), **TINY)
     assert dr.reward_input == "gru" and dr.task_loss is None
     t = TAD("MultiInputPolicy", ToySpeedEnv(), **TINY)
@@ -249,7 +249,35 @@ def test_bad_flags():
     with pytest.raises(ValueError, match="seq_len"):
         TAD("MultiInputPolicy", ToySpeedEnv(), seq_len=0)
     with pytest.raises(ValueError, match="sc_positives must be one of .*'per-step'"):
-        TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="sc", sc_positives="per-step")
+        TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="sc", task_loss_kwargs=dict(sc_positives="per-step"))
+    with pytest.raises(ValueError, match="reward_input must be one of .*None turns the reward input off"):
+        TAD("MultiInputPolicy", ToySpeedEnv(), reward_input="none")  # the old "off" value
+
+
+@pytest.mark.parametrize(
+    "group,key",
+    [("behavior_kwargs", "imagination_steps"), ("world_model_kwargs", "free_nat"), ("task_loss_kwargs", "task_loss_weight")],
+)
+def test_unknown_setting_names_the_key_and_the_valid_ones(group, key):
+    with pytest.raises(ValueError, match=rf"unknown key '{key}' in {group}.*valid keys: "):
+        TAD("MultiInputPolicy", ToySpeedEnv(), **with_settings(TINY, **{group: {key: 1}}))
+    with pytest.raises(ValueError, match=r"unknown key 'imagination_horizn' in behavior_kwargs \(did you mean 'imagination_horizon'\?\); valid keys: actor_lr, "):
+        TAD("MultiInputPolicy", ToySpeedEnv(), behavior_kwargs={"imagination_horizn": 3})
+
+
+def test_settings_groups_accept_their_dataclass_and_reach_their_units():
+    from sb3_tad.world_model import WorldModelLossConfig
+
+    model = TAD(
+        "MultiInputPolicy", ToySpeedEnv(), **with_settings(
+            TINY, world_model_kwargs=WorldModelLossConfig(free_nats=2.0), behavior_kwargs=dict(critic_lr=1e-3),
+            task_loss_kwargs=dict(weight=0.5), policy_kwargs=dict(reward_target="next"),
+        ),
+    )  # fmt: skip
+    assert model.policy.world_model.loss_config.free_nats == 2.0
+    assert model.policy.behavior.config.critic_lr == 1e-3 and model.policy.behavior.config.imagination_batch == 16
+    assert model.policy.behavior.critic_optimizer.param_groups[0]["lr"] == 1e-3
+    assert model.task_loss_config.weight == 0.5 and model.policy.world_model.reward_target == "next"
 
 
 @pytest.mark.parametrize("positives", ["pooled", "per_step"])
@@ -267,14 +295,14 @@ def test_sc_positives_picks_the_supcon_form(positives, monkeypatch, tmp_path):
         return loss, metrics
 
     monkeypatch.setattr(tad_module, "task_term", spy)
-    model = TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="sc", sc_positives=positives, seed=0, **TINY)
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="sc", seed=0, **with_settings(TINY, task_loss_kwargs=dict(sc_positives=positives)))
     model.learn(100)
     assert seen
     other = "pooled" if positives == "per_step" else "per_step"
     for loss, forms in seen:
         assert loss == pytest.approx(forms[positives], rel=1e-5) and loss != pytest.approx(forms[other], rel=1e-5)
     model.save(tmp_path / "m.zip")
-    assert TAD.load(tmp_path / "m.zip").sc_positives == positives
+    assert TAD.load(tmp_path / "m.zip").task_loss_config.sc_positives == positives
 
 
 @pytest.mark.pixels
@@ -331,13 +359,13 @@ def test_predict_state_does_not_alias_the_observation():
 
 def test_auto_entropy_coefficient_follows_the_target_and_round_trips(tmp_path):
     # A target far above any reachable entropy: the learned coefficient must grow; far below: it must shrink.
-    up = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=50.0, **TINY)
-    down = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=-50.0, **TINY)
+    up = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(TINY, behavior_kwargs=dict(actor_entropy="auto_0.1", target_entropy=50.0)))
+    down = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(TINY, behavior_kwargs=dict(actor_entropy="auto_0.1", target_entropy=-50.0)))
     for model in (up, down):
         assert np.isclose(model.policy.behavior.entropy_coef, 0.1)
         model.learn(150)
     assert up.policy.behavior.entropy_coef > 0.1 > down.policy.behavior.entropy_coef
-    assert TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", **TINY).policy.behavior.target_entropy == -1.0  # -action_dim
+    assert TAD("MultiInputPolicy", ToySpeedEnv(), **with_settings(TINY, behavior_kwargs=dict(actor_entropy="auto"))).policy.behavior.target_entropy == -1.0  # -action_dim
 
     up.save(tmp_path / "auto")
     loaded = TAD.load(tmp_path / "auto", env=ToySpeedEnv())
@@ -350,7 +378,7 @@ def test_auto_entropy_coefficient_follows_the_target_and_round_trips(tmp_path):
 
 
 def test_fixed_entropy_weight_has_no_learned_coefficient():
-    model = TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy=1e-3, **TINY)
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), **with_settings(TINY, behavior_kwargs=dict(actor_entropy=1e-3)))
     behavior = model.policy.behavior
     assert behavior.log_entropy_coef is None and behavior.entropy_coef == 1e-3 and "entropy_optimizer" not in behavior.optimizers()
 
@@ -358,20 +386,20 @@ def test_fixed_entropy_weight_has_no_learned_coefficient():
 @pytest.mark.parametrize("bad", ["autox", "auto_0", "auto_-1", -0.1, "high"])
 def test_bad_actor_entropy(bad):
     with pytest.raises(ValueError, match="actor_entropy must be"):
-        TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy=bad, **TINY)
+        TAD("MultiInputPolicy", ToySpeedEnv(), **with_settings(TINY, behavior_kwargs=dict(actor_entropy=bad)))
 
 
 def test_entropy_lr_sets_the_coefficient_rate():
     # A 10x larger coefficient lr moves the (far-from-target) coefficient about 10x further in the same updates.
     moved = {}
     for lr in (1e-4, 1e-3):
-        model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, actor_entropy="auto_0.1", target_entropy=50.0, entropy_lr=lr, **TINY)
+        model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(TINY, behavior_kwargs=dict(actor_entropy="auto_0.1", target_entropy=50.0, entropy_lr=lr)))
         assert model.policy.behavior.entropy_optimizer.param_groups[0]["lr"] == lr
         model.learn(150)
         moved[lr] = model.policy.behavior.log_entropy_coef.item() - np.log(0.1)
     assert moved[1e-3] > 5 * moved[1e-4] > 0
     with pytest.raises(ValueError, match="entropy_lr must be"):
-        TAD("MultiInputPolicy", ToySpeedEnv(), actor_entropy="auto", entropy_lr=0.0, **TINY)
+        TAD("MultiInputPolicy", ToySpeedEnv(), **with_settings(TINY, behavior_kwargs=dict(actor_entropy="auto", entropy_lr=0.0)))
 
 
 def test_learn_warns_when_no_update_can_happen():

@@ -21,8 +21,7 @@ LEARN = dict(
     batch_size=16,
     seq_len=20,
     train_freq=2,
-    imagination_horizon=10,
-    imagination_batch=128,
+    behavior_kwargs=dict(imagination_horizon=10, imagination_batch=128),
     policy_kwargs=dict(deter_size=64, stoch_size=16, hidden_size=64),
 )
 
@@ -55,7 +54,8 @@ def _fixed_batch_losses(model, batch) -> dict[str, float]:
 
 
 def test_world_model_losses_go_down():
-    small = {**LEARN, "learning_starts": 100, "train_freq": 1, "imagination_batch": 32, "seq_len": 10,
+    small = {**LEARN, "learning_starts": 100, "train_freq": 1, "seq_len": 10,
+             "behavior_kwargs": dict(imagination_horizon=10, imagination_batch=32),
              "policy_kwargs": dict(deter_size=32, stoch_size=8, hidden_size=32)}
     model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **small)
     model.learn(104)

@@ -31,7 +31,7 @@ def _inputs(seed: int = 0):
     return embed, actions, rewards, is_first
 
 
-@pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
+@pytest.mark.parametrize("reward_input", ["gru", "posterior", None])
 def test_rssm_shapes(reward_input):
     rssm = RSSM(A, E, deter_size=7, stoch_size=4, hidden_size=8, reward_input=reward_input)
     out = rssm.observe(*_inputs())
@@ -42,7 +42,7 @@ def test_rssm_shapes(reward_input):
     assert rssm.feat_dim == 11
 
 
-@pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
+@pytest.mark.parametrize("reward_input", ["gru", "posterior", None])
 def test_is_first_resets_the_carry(reward_input):
     """After an is_first row the states equal those of a sequence that starts there: nothing leaks across episodes."""
     th.manual_seed(0)
@@ -93,8 +93,8 @@ def test_reward_routing_lag_zero_reads_the_rows_reward(reward_input):
 
 
 def test_reward_routing_none_ignores_rewards():
-    assert not _changed_steps("none", t=2).any()
-    assert not _changed_steps("none", t=2, reward_lag=0).any()
+    assert not _changed_steps(None, t=2).any()
+    assert not _changed_steps(None, t=2, reward_lag=0).any()
 
 
 def test_gaussian_kl_matches_torch():
@@ -162,22 +162,22 @@ def test_kl_forms_hand_computed():
     obs = {"obs": th.randn(B, T, 4), "prev_reward": th.randn(B, T, 1)}
     _, actions, rewards, is_first = _inputs()
     th.manual_seed(1)
-    out = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), free_nats=0.5, kl_form="plain")
+    out = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), config=dict(free_nats=0.5, kl_form="plain"))
     st = out.states
     kl = gaussian_kl(st.post_mean, st.post_std, st.prior_mean, st.prior_std)
     th.testing.assert_close(out.terms["kl"], kl.clamp(min=0.5).mean())
     th.manual_seed(1)
-    bal = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), free_nats=0.5, kl_balance=0.8)
+    bal = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), config=dict(free_nats=0.5, kl_balance=0.8))
     kl_b = gaussian_kl(bal.states.post_mean, bal.states.post_std, bal.states.prior_mean, bal.states.prior_std)
     th.testing.assert_close(bal.terms["kl"], 0.8 * kl_b.mean() + 0.2 * kl_b.clamp(min=0.5).mean())
     # plain: far above the KL, no gradient reaches the prior; balanced: the prior's share still trains it
     for form, expect_grad in (("plain", False), ("balanced", True)):
         wm.zero_grad()
-        wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), free_nats=1e6, kl_form=form).terms["kl"].backward()
+        wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), config=dict(free_nats=1e6, kl_form=form)).terms["kl"].backward()
         grad = wm.rssm.prior_net[0].weight.grad
         assert (grad is not None and float(grad.abs().sum()) > 0) == expect_grad, form
     with pytest.raises(ValueError, match="kl_form"):
-        wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), kl_form="other")
+        wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), config=dict(kl_form="other"))
 
 
 def test_pixel_world_model_shapes():
@@ -266,7 +266,7 @@ def _reference_observe(rssm: RSSM, embed, actions, rewards, is_first):
 
 
 @pytest.mark.parametrize("reward_lag", [1, 0])
-@pytest.mark.parametrize("reward_input", ["gru", "posterior", "none"])
+@pytest.mark.parametrize("reward_input", ["gru", "posterior", None])
 def test_observe_matches_step_by_step_reference(reward_input, reward_lag):
     """The batched/unbound/skipped-reset filtering computes what the plain per-step loop computes, and its
     gradients reach the embedding of every step."""

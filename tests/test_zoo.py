@@ -31,8 +31,8 @@ TINY = {
         "policy_kwargs:dict(net_arch=[32], lstm_hidden_size=16, enable_critic_lstm=True)",
     ],
     "tad": [
-        "learning_starts:50", "buffer_size:2000", "batch_size:4", "seq_len:8", "imagination_batch:16",
-        "imagination_horizon:5", "train_freq:10", "policy_kwargs:dict(deter_size=16, stoch_size=4, hidden_size=16)",
+        "learning_starts:50", "buffer_size:2000", "batch_size:4", "seq_len:8",
+        "behavior_kwargs:dict(imagination_batch=16, imagination_horizon=5)", "train_freq:10", "policy_kwargs:dict(deter_size=16, stoch_size=4, hidden_size=16)",
     ],
 }
 FAMILY = {
@@ -133,7 +133,10 @@ def test_yaml_variants_set_their_flags():
     assert zoo.load_hyperparams("tad", FAST_ID)["task_loss"] == "ce"
     assert zoo.load_hyperparams("tad_sc", FAST_ID)["task_loss"] == "sc"
     assert zoo.load_hyperparams("tad_param", FAST_ID)["task_loss"] == "param"
-    assert "task_loss" not in zoo.load_hyperparams("dreamer", FAST_ID)  # Dreamer's class defaults
+    dreamer = zoo.load_hyperparams("dreamer", FAST_ID)
+    assert dreamer["task_loss"] is None and dreamer["reward_input"] is None  # YAML null: the one "off" value
+    assert zoo.load_hyperparams("dreamer_r", FAST_ID)["task_loss"] is None
+    assert zoo.load_hyperparams("tad_sc", FAST_ID)["task_loss_kwargs"] == {"sc_temperature": 0.1}
 
 
 # ----------------------------------------------------------------------------- training through rl_zoo3

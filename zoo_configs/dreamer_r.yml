@@ -8,17 +8,19 @@
 
 .dmc: &dmc  # 500 agent steps per episode (1000 control steps, action repeat 2)
   policy: MultiInputPolicy
+  task_loss: null                # no task term (null: off)
   learning_starts: 2500          # 5 seed episodes (dreamer-pytorch: 5); -n must exceed it (TAD.learn warns)
   buffer_size: 300000            # paper-scale: 1e6
   batch_size: 16                 # sequences per update, split over tasks; paper-scale: 50
   seq_len: 32                    # paper-scale: 50
   train_freq: 5                  # one update per 5 env steps; paper-scale: 100 updates per episode (1 per 5 steps at 500 steps)
   gradient_steps: 1
-  imagination_horizon: 15
-  imagination_batch: 256         # paper-scale: every posterior state (50 x 50)
   learning_rate: !!float 6e-4    # world model; dreamer-pytorch: 1e-3
-  actor_lr: !!float 2e-4         # the class default (returns are normalised); dreamer-pytorch: 8e-5
-  critic_lr: !!float 3e-4        # the class default; dreamer-pytorch: 8e-5
+  behavior_kwargs:               # sb3_tad.behavior.BehaviorConfig
+    imagination_horizon: 15
+    imagination_batch: 256       # paper-scale: every posterior state (50 x 50)
+    actor_lr: !!float 2e-4       # the class default (returns are normalised); dreamer-pytorch: 8e-5
+    critic_lr: !!float 3e-4      # the class default; dreamer-pytorch: 8e-5
   policy_kwargs: "dict(deter_size=128, stoch_size=32, hidden_size=128)"  # paper-scale: 200, 30, 200
   env_wrapper:                   # the eval env of rl_zoo3 must show the reward too (TAD wraps only its own env)
     - tad_envs.wrappers.RewardObservationWrapper:
@@ -26,17 +28,19 @@
 
 .mujoco: &mujoco  # 200 steps per episode, action repeat 1
   policy: MultiInputPolicy
+  task_loss: null                # no task term (null: off)
   learning_starts: 1000          # 5 seed episodes; -n must exceed it (TAD.learn warns)
   buffer_size: 300000            # paper-scale: 1e6
   batch_size: 16                 # sequences per update, split over tasks; paper-scale: 50
   seq_len: 32                    # paper-scale: 50
   train_freq: 5                  # one update per 5 env steps
   gradient_steps: 1
-  imagination_horizon: 15
-  imagination_batch: 256         # paper-scale: every posterior state (50 x 50)
   learning_rate: !!float 6e-4    # world model; dreamer-pytorch: 1e-3
-  actor_lr: !!float 2e-4         # the class default (returns are normalised); dreamer-pytorch: 8e-5
-  critic_lr: !!float 3e-4        # the class default; dreamer-pytorch: 8e-5
+  behavior_kwargs:               # sb3_tad.behavior.BehaviorConfig
+    imagination_horizon: 15
+    imagination_batch: 256       # paper-scale: every posterior state (50 x 50)
+    actor_lr: !!float 2e-4       # the class default (returns are normalised); dreamer-pytorch: 8e-5
+    critic_lr: !!float 3e-4      # the class default; dreamer-pytorch: 8e-5
   policy_kwargs: "dict(deter_size=100, stoch_size=30, hidden_size=100)"  # the authors' MuJoCo sizes (100, 30, 100)
   env_wrapper:                   # the eval env of rl_zoo3 must show the reward too (TAD wraps only its own env)
     - tad_envs.wrappers.RewardObservationWrapper:
