@@ -25,8 +25,6 @@ Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step
 from __future__ import annotations
 
 import difflib
-import hashlib
-import json
 import time
 import warnings
 from collections import defaultdict
@@ -36,15 +34,11 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.env_util import is_wrapped
-from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
-from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
 from sb3_tad.behavior import BehaviorConfig, NonFiniteLossError, check_finite
 from sb3_tad.buffers import TaskSequenceReplayBuffer
@@ -52,51 +46,16 @@ from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.config import check_choice, check_positive_int
 from sb3_tad.legacy import LegacyCheckpointMixin
 from sb3_tad.policies import TADPolicy
+from sb3_tad.task_env import _env_id, check_same_tasks, check_task_labels, task_signature, wrap_env
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskLossConfig, task_term
 from sb3_tad.world_model import WorldModelLossConfig, observation_layout
-from tad_envs.wrappers import RewardObservationWrapper, VecRewardObservation, is_reward_informed
+from tad_envs.wrappers import VecRewardObservation
+
+__all__ = ["TAD", "Dreamer", "DreamerWithReward", "VecRewardObservation", "task_signature"]
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
 
 _THREADS_LOGGED = False  # the torch thread count is printed once per process (verbose >= 1)
-
-
-def _task_distribution(env: VecEnv) -> Any:
-    try:
-        return env.get_attr("task_distribution", indices=[0])[0]
-    except AttributeError:
-        return None
-
-
-def _env_id(env: VecEnv) -> str | None:
-    """The gymnasium id of the VecEnv's first env, None when it was not made from an id."""
-    try:
-        spec = env.get_attr("spec", indices=[0])[0]
-    except AttributeError:
-        return None
-    return getattr(spec, "id", None)
-
-
-def task_signature(distribution: Any) -> str | None:
-    """A digest of a task distribution's training tasks (names and parameters, in order); None without one.
-
-    Two distributions with the same signature train on the same tasks under the same labels, so a checkpoint
-    can continue on either; :meth:`TAD.load` compares it with the signature stored at training time.
-    """
-    if distribution is None:
-        return None
-    from tad_envs.core import jsonable
-
-    tasks = [[task.name, jsonable(task.as_dict())] for task in distribution.tasks("train")]
-    return hashlib.sha1(json.dumps(tasks, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def _describe_distribution(env_id: str | None, distribution: Any) -> str:
-    if distribution is None:
-        return f"{env_id or 'an env'} (no task distribution)"
-    names = ", ".join(task.name for task in distribution.tasks("train")[:6])
-    more = ", ..." if distribution.n_train > 6 else ""
-    return f"{env_id or type(distribution).__name__} ({distribution.n_train} train tasks: {names}{more})"
 
 
 class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
@@ -256,22 +215,8 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
     # ------------------------------------------------------------------ env handling
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
-        """SB3's wrapping, plus the previous-reward observation when the env lacks it."""
-        if not isinstance(env, VecEnv):
-            env = _patch_env(env)
-            if monitor_wrapper and not is_wrapped(env, Monitor):
-                env = Monitor(env)  # below the reward wrapper: it records the env's own returns
-            if not is_reward_informed(env) and not isinstance(env.observation_space, spaces.Dict):
-                if verbose >= 1:
-                    print("Wrapping the env with a `RewardObservationWrapper`")
-                env = RewardObservationWrapper(env)
-        env = BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
-        if not is_reward_informed(env):
-            # VecEnvs, and Dict observations (their keys stay at the top level: SB3 refuses nested Dicts)
-            if verbose >= 1:
-                print("Wrapping the env with a `VecRewardObservation`")
-            env = VecRewardObservation(env)
-        return env
+        """SB3's wrapping, plus the previous-reward observation when the env lacks it (:func:`wrap_env`)."""
+        return wrap_env(env, verbose, monitor_wrapper)
 
     def _check_env(self, env: VecEnv) -> None:
         if not isinstance(self.action_space, spaces.Box):
@@ -280,33 +225,7 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
                 "is trained by backpropagating returns through the learned dynamics, which needs continuous actions"
             )
         observation_layout(self.observation_space)  # raises on spaces the world model cannot encode
-        dist = _task_distribution(env)
-        if self.n_tasks is None:
-            self.n_tasks = int(dist.n_train) if dist is not None else 1
-        if self.task_param_dim is None:
-            self.task_param_dim = int(dist.param_dim) if dist is not None else 0
-        if self.task_loss is not None and dist is None and self.n_tasks <= 1:
-            raise ValueError(
-                f"task_loss={self.task_loss!r} needs task labels from info['task_id'] (a tad_envs task distribution), "
-                "but the env has no `task_distribution`; use task_loss=None (Dreamer), a tad_envs env, or pass task_loss_kwargs=dict(n_tasks=...) "
-                "(and task_param_dim=...) for an env whose infos carry 'task_id' (and 'task_vector')"
-            )
-        if self.task_loss == "param" and self.task_param_dim < 1:
-            raise ValueError("task_loss='param' needs a task parameter vector (task_param_dim >= 1, info['task_vector'])")
-        if self.task_loss is not None:
-            try:
-                fixed = env.get_attr("fixed_task_id")
-            except AttributeError:
-                fixed = []
-            unlisted = [i for i, task_id in enumerate(fixed) if task_id == -1]
-            if unlisted:
-                raise ValueError(
-                    f"task_loss={self.task_loss!r} needs labelled training tasks, but env(s) {unlisted} are pinned to "
-                    "explicit task parameters (gym.make(..., task={...})) that are not a listed task of their split, "
-                    "so info['task_id'] is -1; pin a listed task instead (gym.make(..., split='train') then "
-                    "reset(options={'task_id': k}) or vec_env.env_method('pin_task', k)), or use task_loss=None (Dreamer, "
-                    "DreamerWithReward), which trains on any task"
-                )
+        self.n_tasks, self.task_param_dim, dist = check_task_labels(env, self.task_loss, self.n_tasks, self.task_param_dim)
         self._env_id = _env_id(env)
         self._task_signature = task_signature(dist)
 
@@ -365,17 +284,7 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
         ``ValueError``. Checkpoints saved before the signature existed load without the check.
         """
         model = super().load(path, env, *args, **kwargs)
-        saved = model.__dict__.get("_task_signature")
-        if model.env is not None and saved is not None:
-            dist = _task_distribution(model.env)
-            current = task_signature(dist)
-            if current is not None and current != saved:
-                raise ValueError(
-                    f"checkpoint {str(path)!r} was trained on {model.__dict__.get('_env_id') or 'another env'} "
-                    f"(task signature {saved}), but the env given to load is {_describe_distribution(_env_id(model.env), dist)} "
-                    f"(task signature {current}): its training tasks differ, so the task labels and the learned "
-                    "latent would not match; load with an env of the distribution it was trained on"
-                )
+        check_same_tasks(path, model)
         return model
 
     # ------------------------------------------------------------------ collection
