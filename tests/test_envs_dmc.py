@@ -18,7 +18,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import tad_envs
-from tad_envs import dmc
+from tad_envs import dmc, dmc_base
 from tad_envs.rendering import check_rendering
 
 DMC_IDS = [
@@ -320,15 +320,15 @@ def test_matches_dm_control_suite(env_id, member, domain, task_name):
 
 @pytest.mark.parametrize("domain", ["cheetah", "walker", "pendulum"])
 def test_fast_observation_equals_dm_control_observation(domain):
-    d = dmc._Domain(domain)
-    task = dmc._DOMAIN_TASKS[domain](np.random.RandomState(1))
+    d = dmc_base._Domain(domain)
+    task = dmc_base._DOMAIN_TASKS[domain](np.random.RandomState(1))
     with d.physics.reset_context():
         task.initialize_episode(d.physics)
     rng = np.random.default_rng(0)
     for _ in range(10):
         d.data.ctrl[:] = rng.uniform(-1, 1, d.nu)
         d.physics.step(d.n_sub_steps)
-        np.testing.assert_array_equal(d.observe(), dmc._flatten(task.get_observation(d.physics)))
+        np.testing.assert_array_equal(d.observe(), dmc_base._flatten(task.get_observation(d.physics)))
 
 
 # ------------------------------------------------------------------- splits and task lists
@@ -643,9 +643,9 @@ def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
 def test_models_equal_dm_controls_compiled_with_settotalmass(domain):
     # Our domains compile the suite XML without the deprecated compile-time settotalmass and set the total
     # mass afterwards (mj_setTotalmass + mj_setConst): the compiled model must be the same, field for field.
-    module = dmc._SUITE_MODULES[domain]
+    module = dmc_base._SUITE_MODULES[domain]
     reference = _model_arrays(module.Physics.from_xml_string(*module.get_model_and_assets()).model.ptr)
-    ours = _model_arrays(dmc._Domain(domain).model)
+    ours = _model_arrays(dmc_base._Domain(domain).model)
     assert reference.keys() == ours.keys()
     for name, value in reference.items():
         np.testing.assert_array_equal(ours[name], value, err_msg=name)
