@@ -9,6 +9,7 @@ algorithm on a MuJoCo id and every id of the suite with one algorithm each (roun
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +42,11 @@ FAMILY = {
 }
 
 
-def _train(algo: str, env_id: str, folder: Path, n: int = 200, episode_steps: int = 40) -> Path:
+def _train(algo: str, env_id: str, folder: Path, n: int = 200, episode_steps: int = 40, params: Sequence[str] = ()) -> Path:
     zoo.train(
         ["--algo", algo, "--env", env_id, "-n", str(n), "--seed", "0", "-f", str(folder), "--eval-freq", str(n // 2),
          "--eval-episodes", "2", "--verbose", "0", "--env-kwargs", f"episode_steps:{episode_steps}",
-         "-params", *TINY[FAMILY[algo]]]
+         "-params", *TINY[FAMILY[algo]], *params]
     )
     runs = sorted((folder / algo).glob(f"{env_id}_*"))
     assert runs, f"no run folder under {folder / algo}"
@@ -148,6 +149,20 @@ def test_each_algorithm_trains_through_the_launcher(algo, tmp_path, capsys):
     assert evaluations["timesteps"].size >= 1 and evaluations["results"].shape[1] == 2  # --eval-episodes 2
     config = yaml.load((run / FAST_ID / "config.yml").read_text(), Loader=yaml.UnsafeLoader)  # rl_zoo3 dumps an OrderedDict
     assert ("env_wrapper" in dict(config)) == (algo in REWARD_INFORMED)
+
+
+def test_collection_noise_is_sb3_action_noise_from_rl_zoo3_keys(tmp_path):
+    """TAD has no noise argument of its own: rl_zoo3's ``noise_type`` / ``noise_std`` (the ladder's ``tad_noise``)
+    give it SB3's NormalActionNoise, which its collection adds to the sampled actions."""
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from benchmarks.ladder import VARIANTS
+    from sb3_tad import TAD
+
+    assert dict(VARIANTS["tad_noise"].params) == {"noise_type": "normal", "noise_std": 0.3}
+    run = _train("tad", FAST_ID, tmp_path, n=100, params=["noise_type:'normal'", "noise_std:0.3"])
+    noise = TAD.load(run / f"{FAST_ID}.zip").action_noise
+    assert isinstance(noise, NormalActionNoise) and np.allclose(noise._sigma, 0.3)
 
 
 @pytest.fixture(scope="module")
