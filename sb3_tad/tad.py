@@ -46,7 +46,7 @@ from sb3_tad.checkpoints import AtomicCheckpointMixin
 from sb3_tad.config import check_choice, check_positive_int
 from sb3_tad.legacy import LegacyCheckpointMixin
 from sb3_tad.policies import TADPolicy
-from sb3_tad.task_env import _env_id, check_same_tasks, check_task_labels, task_signature, wrap_env
+from sb3_tad.task_env import _env_id, check_same_tasks, check_task_labels, step_labels, task_signature, wrap_env
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskLossConfig, task_term
 from sb3_tad.world_model import WorldModelLossConfig, observation_layout
 from tad_envs.wrappers import VecRewardObservation
@@ -355,21 +355,7 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
         dones: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
-        if self.task_loss is not None:
-            for i, info in enumerate(infos):
-                if "task_id" not in info:
-                    raise ValueError(
-                        f"task_loss={self.task_loss!r} needs info['task_id'] on every step, but env {i}'s info has none "
-                        f"(keys: {sorted(info)}); use a tad_envs task distribution or task_loss=None"
-                    )
-        else:
-            # No task term: labels only balance sampling. A task that is not a listed training task (an explicit
-            # `task=` pin gives task_id -1, a test-split env its test index) is stored as task 0.
-            n_tasks = self.replay_buffer.n_tasks
-            infos = [
-                {**info, "task_id": 0} if "task_id" in info and not 0 <= int(info["task_id"]) < n_tasks else info
-                for info in infos
-            ]
+        infos = step_labels(infos, self.task_loss, self.replay_buffer.n_tasks)
         for done, info in zip(dones, infos):
             if done and not info.get("TimeLimit.truncated", False):
                 self._seen_terminal = True

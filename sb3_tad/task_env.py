@@ -110,6 +110,24 @@ def check_task_labels(env: VecEnv, task_loss: str | None, n_tasks: int | None, t
     return int(n_tasks), int(task_param_dim), dist
 
 
+def step_labels(infos: list[dict[str, Any]], task_loss: str | None, n_tasks: int) -> list[dict[str, Any]]:
+    """The infos of one collection step as the replay buffer stores them.
+
+    With a task term every info must carry ``task_id`` (``ValueError`` naming the env otherwise). Without one the
+    labels only balance sampling: a task that is not a listed training task (an explicit ``task=`` pin gives
+    ``task_id`` -1, a test-split env its test index) is stored as task 0.
+    """
+    if task_loss is not None:
+        for i, info in enumerate(infos):
+            if "task_id" not in info:
+                raise ValueError(
+                    f"task_loss={task_loss!r} needs info['task_id'] on every step, but env {i}'s info has none "
+                    f"(keys: {sorted(info)}); use a tad_envs task distribution or task_loss=None"
+                )
+        return infos
+    return [{**info, "task_id": 0} if "task_id" in info and not 0 <= int(info["task_id"]) < n_tasks else info for info in infos]
+
+
 def check_same_tasks(path: Any, model: Any) -> None:
     """``ValueError`` when a loaded ``model``'s env has other training tasks than the checkpoint at ``path`` stored
     (its :func:`task_signature`); checkpoints saved before the signature existed pass."""
