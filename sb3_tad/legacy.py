@@ -57,6 +57,22 @@ def upgrade_attributes(attrs: dict[str, Any], action_dim: int) -> bool:
     return True
 
 
+# TADPolicy constructor arguments that became behavior_kwargs keys
+_LEGACY_POLICY_ARGS = ("actor_lr", "critic_lr", "actor_entropy", "target_entropy", "entropy_lr")
+
+
+def upgrade_policy_data(data: dict[str, Any]) -> dict[str, Any]:
+    """A standalone ``TADPolicy.save`` file's constructor arguments with the flat behaviour settings grouped and
+    ``reward_input="none"`` as None (for :meth:`sb3_tad.policies.TADPolicy.load`)."""
+    data = dict(data)
+    moved = {name: data.pop(name) for name in _LEGACY_POLICY_ARGS if name in data}
+    if moved:
+        data["behavior_kwargs"] = {**moved, **(data.get("behavior_kwargs") or {})}
+        if data.get("reward_input") == "none":
+            data["reward_input"] = None
+    return data
+
+
 class LegacyCheckpointMixin:
     """For :class:`sb3_tad.TAD`: loads the parameter and setting names of older checkpoints."""
 

@@ -22,10 +22,11 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space, maybe_transpose
 from stable_baselines3.common.type_aliases import Schedule
-from stable_baselines3.common.utils import is_vectorized_box_observation, is_vectorized_observation
+from stable_baselines3.common.utils import get_device, is_vectorized_box_observation, is_vectorized_observation
 
 from sb3_tad.behavior import ACTOR_DISTS, Actor, Behavior, BehaviorConfig
 from sb3_tad.config import check_choice, check_positive_int, config_dict
+from sb3_tad.legacy import upgrade_policy_data
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
 from sb3_tad.world_model import REWARD_KEY, WorldModel, WorldModelLossConfig
 
@@ -190,6 +191,14 @@ class TADPolicy(BasePolicy):
             lr_schedule=self._dummy_schedule,
         )
         return data
+
+    @classmethod
+    def load(cls, path: Any, device: th.device | str = "auto") -> TADPolicy:  # type: ignore[override]
+        """SB3's ``BasePolicy.load``; files saved with the flat behaviour arguments load too (:mod:`sb3_tad.legacy`)."""
+        saved = th.load(path, map_location=get_device(device), weights_only=False)
+        model = cls(**upgrade_policy_data(saved["data"]))
+        model.load_state_dict(saved["state_dict"])
+        return model.to(get_device(device))
 
     # ------------------------------------------------------------------ recurrent acting
     def initial_state(self, n_envs: int) -> RecurrentState:

@@ -163,3 +163,20 @@ def test_embed_size_is_a_saved_policy_argument(tmp_path):
     obs = _observation(policy.observation_space, 1, np.random.default_rng(0))  # type: ignore[arg-type]
     np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
     assert _policy("gru").embed_size is None  # the default keeps the old width (hidden_size)
+
+
+def test_a_policy_file_with_the_flat_behaviour_arguments_loads(tmp_path):
+    """``TADPolicy.save`` files from before ``behavior_kwargs`` (``actor_lr=...`` as arguments, ``reward_input="none"``)
+    load with the arguments grouped and act like the saved policy."""
+    policy = _policy(None)
+    policy.save(tmp_path / "new.pth")
+    saved = th.load(tmp_path / "new.pth", weights_only=False)
+    data = dict(saved["data"])
+    behavior = data.pop("behavior_kwargs")
+    data.update({k: behavior[k] for k in ("actor_lr", "critic_lr", "actor_entropy", "target_entropy", "entropy_lr")})
+    data["reward_input"] = "none"
+    th.save({**saved, "data": data}, tmp_path / "old.pth")
+    loaded = TADPolicy.load(tmp_path / "old.pth")
+    assert loaded.reward_input is None and loaded.behavior.config.critic_lr == behavior["critic_lr"]
+    obs = _observation(policy.observation_space, 1, np.random.default_rng(0))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
