@@ -28,6 +28,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_tad.config import build_config, check_number, check_positive_int
+from sb3_tad.nets import make_optimizer
 from sb3_tad.world_model import WorldModel, mlp, run_mlp, symexp, symlog
 
 
@@ -321,8 +322,8 @@ class Behavior(nn.Module):
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.return_normalizer = ReturnNormalizer()
-        self.actor_optimizer = optimizer_class(self.actor.parameters(), lr=cfg.actor_lr, **optimizer_kwargs)
-        self.critic_optimizer = optimizer_class(self.critic.parameters(), lr=cfg.critic_lr, **optimizer_kwargs)
+        self.actor_optimizer = make_optimizer(optimizer_class, self.actor.parameters(), cfg.actor_lr, optimizer_kwargs)
+        self.critic_optimizer = make_optimizer(optimizer_class, self.critic.parameters(), cfg.critic_lr, optimizer_kwargs)
 
         entropy, learned = parse_entropy(cfg.actor_entropy)
         self.target_entropy = -float(action_dim) if cfg.target_entropy == "auto" else float(cfg.target_entropy)
@@ -331,7 +332,7 @@ class Behavior(nn.Module):
         self.entropy_optimizer: th.optim.Optimizer | None = None
         if learned:
             self.log_entropy_coef = nn.Parameter(th.full((1,), float(np.log(entropy))))
-            self.entropy_optimizer = th.optim.Adam([self.log_entropy_coef], lr=cfg.entropy_lr or cfg.actor_lr)
+            self.entropy_optimizer = make_optimizer(th.optim.Adam, [self.log_entropy_coef], cfg.entropy_lr or cfg.actor_lr, {})
 
     @property
     def entropy_coef(self) -> float:

@@ -36,6 +36,21 @@ def compile_setting(requested: bool = False) -> bool:
 _COMPILED: "weakref.WeakKeyDictionary[nn.Module, dict[tuple[str, int], tuple[Any, Any, Any]]]" = weakref.WeakKeyDictionary()
 
 
+# Optimisers whose ``fused=True`` step (one multi-tensor kernel per step instead of ~10 kernels per parameter) is
+# used by default; a user's ``foreach`` / ``fused`` argument wins.
+_FUSABLE_OPTIMIZERS = (th.optim.Adam, th.optim.AdamW)
+
+
+def make_optimizer(optimizer_class: type[th.optim.Optimizer], params: Any, lr: float, kwargs: dict[str, Any]) -> th.optim.Optimizer:
+    """``optimizer_class(params, lr=lr, **kwargs)``; Adam / AdamW get ``fused=True`` unless ``kwargs`` names ``fused``
+    or ``foreach``. On CPU the fused step of the world model's 45 tensors takes 0.8 ms instead of 2.5 ms (2% of an
+    update at the defaults, benchmarks/README.md); the values differ from the per-tensor loop by float rounding."""
+    kwargs = dict(kwargs)
+    if optimizer_class in _FUSABLE_OPTIMIZERS and "fused" not in kwargs and "foreach" not in kwargs:
+        kwargs["fused"] = True
+    return optimizer_class(params, lr=lr, **kwargs)
+
+
 # copysign(v, x) is sign(x) * v for v >= 0 (up to the sign of a zero), in one kernel instead of two.
 def symlog(x: th.Tensor) -> th.Tensor:
     """DreamerV3's ``sign(x) log(1 + |x|)``: compresses large magnitudes, identity-like near 0."""

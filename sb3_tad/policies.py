@@ -27,6 +27,7 @@ from stable_baselines3.common.utils import get_device, is_vectorized_box_observa
 from sb3_tad.behavior import ACTOR_DISTS, Actor, Behavior, BehaviorConfig
 from sb3_tad.config import check_choice, check_positive_int, config_dict
 from sb3_tad.legacy import upgrade_policy_data
+from sb3_tad.nets import make_optimizer
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
 from sb3_tad.world_model import REWARD_KEY, WorldModel, WorldModelLossConfig
 
@@ -155,7 +156,7 @@ class TADPolicy(BasePolicy):
             feat_dim, self.action_dim, self.hidden_size, self.actor_layers, self.actor_dist, self.behavior_kwargs,
             self.optimizer_class, self.optimizer_kwargs, self.reward_feedback_grad,
         )  # fmt: skip
-        self.wm_optimizer = self.optimizer_class(self.world_model.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.wm_optimizer = make_optimizer(self.optimizer_class, self.world_model.parameters(), lr_schedule(1), self.optimizer_kwargs)
         # SB3 code that looks for `policy.optimizer` (e.g. learning-rate logging) finds the world model's.
         self.optimizer = self.wm_optimizer
 

@@ -180,3 +180,31 @@ def test_a_policy_file_with_the_flat_behaviour_arguments_loads(tmp_path):
     assert loaded.reward_input is None and loaded.behavior.config.critic_lr == behavior["critic_lr"]
     obs = _observation(policy.observation_space, 1, np.random.default_rng(0))  # type: ignore[arg-type]
     np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+
+
+def _seeded_losses(tiny_kwargs: dict, optimizer_kwargs: dict | None, updates: int = 3) -> tuple[list[dict[str, float]], list]:
+    from sb3_tad import TAD
+    from tests.presets import with_settings
+    from tests.toy_envs import ToySpeedEnv
+
+    policy_kwargs = {} if optimizer_kwargs is None else {"optimizer_kwargs": optimizer_kwargs}
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, device="cpu", **with_settings(tiny_kwargs, policy_kwargs=policy_kwargs))
+    model.learn(80)
+    out = []
+    for _ in range(updates):
+        model.train(gradient_steps=1, batch_size=model.batch_size)
+        out.append({k: float(v) for k, v in model.logger.name_to_value.items() if k.startswith("train/") and not k.endswith("_s")})
+    optimizers = [model.policy.wm_optimizer, *model.policy.behavior.optimizers().values()]
+    return out, optimizers
+
+
+def test_adam_is_fused_by_default_and_matches_the_per_tensor_step(tiny_tad_kwargs):
+    """The default Adam runs its fused step (``nets.make_optimizer``); a given ``foreach`` wins; same losses."""
+    fused, fused_opts = _seeded_losses(tiny_tad_kwargs, None)
+    plain, plain_opts = _seeded_losses(tiny_tad_kwargs, {"eps": 1e-5, "foreach": False})
+    assert all(o.param_groups[0]["fused"] for o in fused_opts)
+    assert not any(o.param_groups[0]["fused"] for o in plain_opts)
+    for a, b in zip(fused, plain):
+        assert a.keys() == b.keys()
+        for key in a:
+            assert a[key] == pytest.approx(b[key], rel=1e-5, abs=1e-7), key
