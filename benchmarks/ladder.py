@@ -78,7 +78,10 @@ VARIANTS: dict[str, Variant] = {
     "dreamer": Variant("dreamer", note="no reward input, no task term"),
     "dreamer_r": Variant("dreamer_r", note="GRU reward input, no task term"),
     "tad": Variant("tad", note="class defaults"),
-    "tad_next": Variant("tad", {}, "reward_target='next'", note="GRU reads the latest reward, head predicts the next"),
+    "tad_gru": Variant("tad", {"reward_input": "gru"}, note="Eq. 5's GRU route, reward timing 'arrival'"),
+    "tad_next": Variant(
+        "tad", {"reward_input": "gru"}, "reward_target='next'", note="GRU reads the latest reward, head predicts the next"
+    ),
     "tad_post_next": Variant("tad", {"reward_input": "posterior"}, "reward_target='next'", note="the authors' route"),
     "tad_none": Variant("tad", {"reward_input": None}, note="task term only"),
     "tad_dreamer_actor": Variant(

@@ -87,6 +87,10 @@ class LegacyCheckpointMixin:
     def _upgrade_legacy_attributes(self) -> None:
         """Called first by ``_setup_model``: SB3's ``load`` has just restored the checkpoint's attributes."""
         upgrade_attributes(self.__dict__, int(np.prod(self.action_space.shape)))  # type: ignore[attr-defined]
+        # Saved before TAD wrote the resolved reward timing into policy_kwargs: "arrival" was then every route's default.
+        kwargs = self.__dict__.get("policy_kwargs") or {}
+        if "reward_target" not in kwargs:
+            self.policy_kwargs = {**kwargs, "reward_target": "arrival"}  # type: ignore[attr-defined]
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
         """SB3's ``set_parameters``; also accepts the parameter names of checkpoints from before ``policy.behavior``."""

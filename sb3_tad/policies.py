@@ -29,7 +29,7 @@ from sb3_tad.config import check_choice, check_positive_int, config_dict
 from sb3_tad.legacy import upgrade_policy_data
 from sb3_tad.nets import make_optimizer
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskHead
-from sb3_tad.world_model import REWARD_KEY, WorldModel, WorldModelLossConfig
+from sb3_tad.world_model import REWARD_KEY, WorldModel, WorldModelLossConfig, default_reward_target
 
 class RecurrentState(NamedTuple):
     """TAD's recurrent state, SB3's ``state`` of ``predict`` (float32 arrays; see the module docstring)."""
@@ -52,7 +52,8 @@ class TADPolicy(BasePolicy):
     :param reward_input: ``"gru"`` (paper, Eq. 5), ``"posterior"`` (authors' code) or ``None`` (Dreamer)
     :param reward_target: ``"arrival"`` (the reward head predicts the reward of arriving at a row, the latent reads
         the reward one row back) or ``"next"`` (the latent reads the reward that arrives with the observation, the
-        paper's Eq. 5 indexing; the head predicts the next one, the authors' code); see :mod:`sb3_tad.world_model`
+        paper's Eq. 5 indexing; the head predicts the next one, the authors' code); see :mod:`sb3_tad.world_model`.
+        ``"auto"``: the route's own timing (:func:`sb3_tad.world_model.default_reward_target`)
     :param actor_dist: the actor's parametrisation, one of :data:`ACTOR_DISTS` (see :class:`Actor`)
     :param actor_layers: the actor's hidden layers (dreamer-pytorch: 4)
     :param reward_feedback_grad: the actor's gradient through the rewards imagination feeds back to the GRU
@@ -94,7 +95,7 @@ class TADPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         embed_size: int | None = None,
-        reward_target: str = "arrival",
+        reward_target: str = "auto",
         actor_dist: str = "tanh_normal",
         actor_layers: int = 2,
         reward_feedback_grad: bool = False,
@@ -121,6 +122,8 @@ class TADPolicy(BasePolicy):
         if task_loss == "param" and task_param_dim < 1:
             raise ValueError("task_loss='param' needs task_param_dim >= 1 (the env's task_distribution.param_dim)")
         self.n_tasks, self.task_param_dim = int(n_tasks), int(task_param_dim)
+        if reward_target == "auto":
+            reward_target = default_reward_target(reward_input)
         self.task_loss, self.reward_input, self.reward_target = task_loss, reward_input, reward_target
         self.actor_dist, self.actor_layers = actor_dist, int(actor_layers)
         self.deter_size, self.stoch_size, self.hidden_size, self.cnn_depth = deter_size, stoch_size, hidden_size, cnn_depth

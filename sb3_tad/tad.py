@@ -48,7 +48,7 @@ from sb3_tad.legacy import LegacyCheckpointMixin
 from sb3_tad.policies import TADPolicy
 from sb3_tad.task_env import _env_id, check_same_tasks, check_task_labels, step_labels, task_signature, wrap_env
 from sb3_tad.task_losses import TASK_LOSS_KINDS, TaskLossConfig, task_term
-from sb3_tad.world_model import WorldModelLossConfig, observation_layout
+from sb3_tad.world_model import WorldModelLossConfig, default_reward_target, observation_layout
 from tad_envs.wrappers import VecRewardObservation
 
 __all__ = ["TAD", "Dreamer", "DreamerWithReward", "VecRewardObservation", "task_signature"]
@@ -82,7 +82,8 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
     :param gradient_steps: updates per ``train_freq`` (``-1``: as many as env steps collected)
     :param task_loss: task term kind: ``"ce"``, ``"sc"``, ``"param"`` or ``None`` (no task term)
     :param reward_input: ``"gru"``, ``"posterior"`` or ``None``: the route by which the latent reads rewards
-        (:mod:`sb3_tad.rssm`; ``None``: it reads none)
+        (:mod:`sb3_tad.rssm`; ``None``: it reads none). The default, ``"posterior"`` with the reward timing
+        ``"next"``, was chosen on the learning ladder (``benchmarks/ladder.py``; the README's table of defaults)
     :param grad_clip: gradient-norm clip of the world model's, the actor's and the critic's optimisers
     :param world_model_kwargs: the world-model loss (:class:`sb3_tad.world_model.WorldModelLossConfig`):
         ``free_nats``, ``kl_balance``, ``kl_scale``, ``kl_form``, ``reward_scale``, ``continue_scale``
@@ -129,7 +130,7 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
         train_freq: int | tuple[int, str] = 5,
         gradient_steps: int = 1,
         task_loss: str | None = "ce",
-        reward_input: str | None = "gru",
+        reward_input: str | None = "posterior",
         grad_clip: float = 100.0,
         world_model_kwargs: dict[str, Any] | WorldModelLossConfig | None = None,
         task_loss_kwargs: dict[str, Any] | TaskLossConfig | None = None,
@@ -183,6 +184,9 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
         self.seq_len = int(seq_len)
         self.task_loss = task_loss
         self.reward_input = reward_input
+        # Saved explicitly, so that a checkpoint keeps its timing if the route's default ever changes.
+        if self.policy_kwargs.get("reward_target", "auto") == "auto":
+            self.policy_kwargs = {**self.policy_kwargs, "reward_target": default_reward_target(reward_input)}
         self.grad_clip = grad_clip
         self.world_model_kwargs = world_model_kwargs or {}
         self.task_loss_kwargs = task_loss_kwargs or {}

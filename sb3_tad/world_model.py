@@ -53,6 +53,13 @@ __all__ = [
 
 RewardTarget = Literal["arrival", "next"]
 REWARD_TARGETS = ("arrival", "next")
+
+
+def default_reward_target(reward_input: str | None) -> RewardTarget:
+    """The reward timing that goes with a route when none is named (``reward_target="auto"``): ``"next"`` for the
+    ``"posterior"`` route (the authors' code: the posterior reads the reward that arrives with ``o_t``, the head
+    predicts the next one), ``"arrival"`` otherwise (dreamer-pytorch's and DreamerV3's alignment)."""
+    return "next" if reward_input == "posterior" else "arrival"
 KL_FORMS = ("balanced", "plain")
 
 

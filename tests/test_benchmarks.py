@@ -129,7 +129,7 @@ def test_reward_shortcut_action_sensitivity_tells_a_blind_model(tmp_path: Path) 
     from sb3_tad import TAD, Dreamer
 
     tiny = dict(learning_starts=60, batch_size=4, seq_len=8, train_freq=10, behavior_kwargs=dict(imagination_batch=16), policy_kwargs=dict(deter_size=8, stoch_size=4, hidden_size=8))
-    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **tiny)
+    model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, reward_input="gru", **tiny)  # the probe's route
     model.learn(120)
     model.save_replay_buffer(tmp_path / "replay.pkl")
     model.save(tmp_path / "model")

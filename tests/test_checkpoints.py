@@ -199,3 +199,31 @@ def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):
     loaded.save(tmp_path / "resaved.zip")
     again = type(m).load(tmp_path / "resaved.zip")
     assert again.policy.world_model.loss_config.free_nats == 2.0 and again.reward_input is None
+
+
+def test_a_checkpoint_without_a_saved_reward_timing_loads_with_arrival(tmp_path):
+    """Before TAD saved the resolved ``reward_target`` in ``policy_kwargs``, every route's default was ``"arrival"``:
+    such a ``"posterior"`` checkpoint must keep it (the current default of that route is ``"next"``)."""
+    import zipfile
+
+    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(TINY, policy_kwargs=dict(reward_target="arrival")))
+    assert m.reward_input == "posterior"
+    m.learn(60)
+    m.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as src:
+        members = {name: src.read(name) for name in src.namelist()}
+    data = save_util.json_to_data(members["data"].decode())
+    data["policy_kwargs"] = {k: v for k, v in data["policy_kwargs"].items() if k != "reward_target"}
+    members["data"] = save_util.data_to_json(data).encode()
+    with zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for name, raw in members.items():
+            dst.writestr(name, raw)
+    loaded = TAD.load(tmp_path / "old.zip", env=ToySpeedEnv())
+    assert loaded.policy.world_model.reward_target == "arrival"
+    assert TAD.load(tmp_path / "new.zip").policy.world_model.reward_target == "arrival"
+    obs = {k: np.asarray(v, dtype=np.float32)[None] for k, v in RewardObservationWrapper(ToySpeedEnv()).reset(seed=1)[0].items()}
+    state_m = state_l = None
+    for _ in range(3):
+        want, state_m = m.predict(obs, state=state_m, deterministic=True)
+        got, state_l = loaded.predict(obs, state=state_l, deterministic=True)
+        np.testing.assert_array_equal(got, want)

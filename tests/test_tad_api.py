@@ -82,8 +82,13 @@ def test_variant_flags():
     dr = DreamerWithReward("MultiInputPolicy", ToySpeedEnv(), **TINY)
     assert dr.reward_input == "gru" and dr.task_loss is None
     t = TAD("MultiInputPolicy", ToySpeedEnv(), **TINY)
-    assert t.task_loss == "ce" and t.reward_input == "gru" and t.n_tasks == 4
+    assert t.task_loss == "ce" and t.reward_input == "posterior" and t.n_tasks == 4
     assert t.policy.world_model.task_head.out_dim == 4
+    # each route's reward timing, unless named: the authors' "next" for the posterior, "arrival" otherwise
+    assert [m.policy.world_model.reward_target for m in (t, dr, d)] == ["next", "arrival", "arrival"]
+    assert t.policy_kwargs["reward_target"] == "next"  # saved with the model, not re-derived on load
+    named = TAD("MultiInputPolicy", ToySpeedEnv(), **with_settings(TINY, policy_kwargs=dict(reward_target="arrival")))
+    assert named.policy.world_model.reward_target == "arrival"
 
 
 def test_pixel_env(tmp_path):

@@ -61,7 +61,8 @@ def test_world_model_losses_go_down():
     model.learn(104)
     batch = model.replay_buffer.sample(16, 10)
     first = _fixed_batch_losses(model, batch)
-    model.learn(400, reset_num_timesteps=False)
+    # the default "posterior" route first learns to encode the reward against the KL term: ~800 steps here
+    model.learn(1000, reset_num_timesteps=False)
     later = _fixed_batch_losses(model, batch)
     assert later["recon"] < 0.5 * first["recon"]
     assert later["task"] < first["task"] - 0.1

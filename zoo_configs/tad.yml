@@ -2,6 +2,8 @@
 # rl_zoo3 hyperparameters for every id of the tad_envs suite.
 #   python -m sb3_tad.experiments.zoo train --algo tad --env TadCheetahSpeed-v0 --seed 0
 # Budgets and sizes are chosen for a 2-core CPU; `# paper-scale:` notes the larger value.
+# The reward route is the class default (reward_input: posterior, reward timing next; chosen on the
+# learning ladder, README "Choosing the defaults"); set reward_input: gru for the paper's Eq. 5.
 # `.dmc` / `.mujoco` are YAML anchors (rl_zoo3 reads only env-id keys): each id merges one
 # with `<<:` and overrides what differs. State observations; for pixels add
 # `--env-kwargs obs_type:"'pixels'"` (DMC ids); the encoder follows the observation space.
