@@ -93,6 +93,12 @@ VARIANTS: dict[str, Variant] = {
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
     "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
     "tad_noise": Variant("tad", _NOISE_03, note="collection noise 0.3 (SB3 action noise)"),
+    # train ratio and imagination size (issue 14): fewer or cheaper updates per env step, judged per wall-clock second
+    "tad_tf10": Variant("tad", {"train_freq": 10}, note="one update per 10 env steps (default 5)"),
+    "tad_tf10_b32": Variant("tad", {"train_freq": 10, "batch_size": 32}, note="one update per 10 steps, 32 sequences"),
+    "tad_img128_h10": Variant(
+        "tad", {"behavior_kwargs": {"imagination_batch": 128, "imagination_horizon": 10}}, note="imagine 128 starts x 10 steps"
+    ),
     "tad_authors_loss": Variant(
         "tad",
         {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}, "task_loss_kwargs": {"weight": 0.25}},
@@ -198,7 +204,10 @@ def table(out: Path) -> dict[str, Any]:
 
 
 def markdown(summary: Mapping[str, Any]) -> str:
-    lines = ["| rung | variant | final return (mean ± std) | n | per seed | per task (seed order) | setting |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| rung | variant | final return (mean ± std) | n | per seed | per task (seed order) | train min per job | setting |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for key in sorted(summary["rows"]):
         row = summary["rows"][key]
         spread = f"{row['mean']:.1f} ± {row['std']:.1f}" if row["n"] > 1 else f"{row['mean']:.1f}"
@@ -207,7 +216,8 @@ def markdown(summary: Mapping[str, Any]) -> str:
         setting = VARIANTS[row["variant"]].note if row["variant"] in VARIANTS else ""
         if row["rung"] == "R4":
             setting = f"toy distribution, zero-shot test return; {setting}"
-        lines.append(f"| {row['rung']} | {row['variant']} | {spread} | {row['n']} | {per_seed} | {tasks} | {setting} |")
+        minutes = f"{row['wall_s'] / row['n'] / 60:.0f}" if "wall_s" in row else ""
+        lines.append(f"| {row['rung']} | {row['variant']} | {spread} | {row['n']} | {per_seed} | {tasks} | {minutes} | {setting} |")
     return "\n".join(lines) + "\n"
 
 
