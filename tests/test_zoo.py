@@ -20,7 +20,7 @@ from sb3_tad.experiments import zoo
 
 FAST_ID = "TadPendulumAngle-v0"
 MUJOCO_ID = "TadHalfCheetahFwdBack-v0"
-REWARD_INFORMED = {"sac_r", "recurrentppo_r", "tad", "tad_sc", "tad_param", "dreamer", "dreamer_r"}
+REWARD_INFORMED = {"sac_r", "recurrentppo_r", "tad", "tad_sc", "tad_param", "dreamer", "dreamer_r", "planet"}
 
 # Tiny sizes so that a few hundred steps run in seconds; keys each family's constructor accepts.
 TINY = {
@@ -35,9 +35,10 @@ TINY = {
         "imagination_horizon:5", "train_freq:10", "policy_kwargs:dict(deter_size=16, stoch_size=4, hidden_size=16)",
     ],
 }
+TINY["planet"] = [*TINY["tad"], "planner_kwargs:dict(horizon=3, iterations=2, candidates=16, top_k=4)"]
 FAMILY = {
     "sac": "sac", "sac_r": "sac", "ppo": "ppo", "recurrentppo": "recurrentppo", "recurrentppo_r": "recurrentppo",
-    "tad": "tad", "tad_sc": "tad", "tad_param": "tad", "dreamer": "tad", "dreamer_r": "tad",
+    "tad": "tad", "tad_sc": "tad", "tad_param": "tad", "dreamer": "tad", "dreamer_r": "tad", "planet": "planet",
 }
 
 
