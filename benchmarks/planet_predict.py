@@ -60,8 +60,12 @@ def measure(env_id: str, planner: dict[str, Any] | None, steps: int, warmup: int
     predict_s = statistics.median(times[warmup:])
 
     # one world-model update at the YAML's batch (replay filled with random actions)
-    model.learning_starts = 10**9
-    model.learn(max(int(hp["seq_len"]) * 4, 200), log_interval=10**9)
+    import warnings
+
+    model.learning_starts = 10**9  # fill replay with random actions, no update: the updates are timed below
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*trains nothing")
+        model.learn(max(int(hp["seq_len"]) * 4, 200), log_interval=10**9)
     model.train(1, int(hp["batch_size"]))  # warm
     t0 = time.perf_counter()
     model.train(updates, int(hp["batch_size"]))

@@ -141,7 +141,6 @@ class NoBehavior(nn.Module):
     """
 
     log_entropy_coef = None
-    entropy_coef = 0.0
 
     def optimizers(self) -> dict[str, th.optim.Optimizer]:
         return {}

@@ -251,3 +251,16 @@ def test_planet_job_through_the_harness(tmp_path):
     assert "error" not in result and result["timesteps"] >= 40
     assert len(result["final"]["train"]["tasks"]) == 4 and len(result["final"]["test"]["tasks"]) == 2
     assert Path(result["model_path"]).is_file()
+
+
+def test_predict_cost_benchmark_writes_its_rows(tmp_path):
+    import json
+
+    from benchmarks import planet_predict
+
+    out = tmp_path / "planet_predict.json"
+    planet_predict.main(["--env", "TadHalfCheetahFwdBack-v0", "--presets", "zoo", "--steps", "2", "--warmup", "0",
+                         "--updates", "1", "--out", str(out)])  # fmt: skip
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["planner"] == {"horizon": 12, "iterations": 5, "candidates": 300, "top_k": 30}
+    assert row["predict_s"] > 0 and row["update_s"] > 0 and row["zoo_run_hours_estimate"] > 0
