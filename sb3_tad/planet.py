@@ -145,6 +145,9 @@ class NoBehavior(nn.Module):
     def optimizers(self) -> dict[str, th.optim.Optimizer]:
         return {}
 
+    def imagination_settings(self, *args: Any, **kwargs: Any) -> None:
+        return None  # nothing is imagined
+
     def update(self, *args: Any, **kwargs: Any) -> dict[str, float]:
         return {}
 
