@@ -231,14 +231,10 @@ class PlanetPolicy(TADPolicy):
         deterministic: bool,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """``h_t``, ``s_t`` (one ``RSSM.obs_step``, as TAD filters) and the planned action."""
-        wm = self.world_model
-        rssm = wm.rssm
         n = deter.shape[0]
         gen = self._generator(deter.device, deterministic)
-        latent_reward = prev_reward if rssm.reward_lag else reward_now
-        noise = None if deterministic else th.randn(n, rssm.stoch_size, device=deter.device, generator=gen)
-        embed = wm.encoder(obs, (n,))
-        deter, stoch, _, _ = rssm.obs_step(deter, stoch, prev_action, latent_reward, embed, noise)
+        noise = None if deterministic else th.randn(n, self.stoch_size, device=deter.device, generator=gen)
+        deter, stoch = self._filter_step(obs, deter, stoch, prev_action, prev_reward, reward_now, noise)
         if not self._planning_on:
             return deter, stoch, deter.new_zeros(n, self.action_dim)
         # the reward of arriving at the current row: what imagination starts from (the "gru" route reads it first)

@@ -308,6 +308,19 @@ class TADPolicy(BasePolicy):
         new_state = RecurrentState(deter.numpy(force=True), stoch.numpy(force=True), action_np, reward_now.numpy(force=True).copy())
         return action_np, new_state, vectorized
 
+    def _filter_step(
+        self, obs: dict[str, th.Tensor], deter: th.Tensor, stoch: th.Tensor, prev_action: th.Tensor,
+        prev_reward: th.Tensor, reward_now: th.Tensor, noise: th.Tensor | None,
+    ) -> tuple[th.Tensor, th.Tensor]:  # fmt: skip
+        """``h_t``, ``s_t`` after one :meth:`sb3_tad.rssm.RSSM.obs_step` on ``obs`` (``noise`` None: the posterior mean)."""
+        wm = self._modules["world_model"]
+        rssm = wm._modules["rssm"]
+        # the reward this step's latent reads (RSSM.latent_rewards): the previous call's with lag 1, else the latest
+        latent_reward = prev_reward if rssm.reward_lag else reward_now
+        embed = wm._modules["encoder"].forward(obs, (deter.shape[0],))  # forward: no hooks are registered on the encoder
+        deter, stoch, _, _ = rssm.obs_step(deter, stoch, prev_action, latent_reward, embed, noise)
+        return deter, stoch
+
     def _filter_and_act(
         self,
         obs: dict[str, th.Tensor],
@@ -318,15 +331,9 @@ class TADPolicy(BasePolicy):
         reward_now: th.Tensor,
         deterministic: bool,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """``h_t``, ``s_t`` (one :meth:`sb3_tad.world_model.RSSM.obs_step`) and the action (``Actor.act``)."""
-        wm = self._modules["world_model"]
-        rssm = wm._modules["rssm"]
-        n = deter.shape[0]
-        # the reward this step's latent reads (RSSM.latent_rewards): the previous call's with lag 1, else the latest
-        latent_reward = prev_reward if rssm.reward_lag else reward_now
-        noise = None if deterministic else th.randn(n, rssm.stoch_size, device=deter.device)
-        embed = wm._modules["encoder"].forward(obs, (n,))  # forward: no hooks are registered on the encoder
-        deter, stoch, _, _ = rssm.obs_step(deter, stoch, prev_action, latent_reward, embed, noise)
+        """``h_t``, ``s_t`` (:meth:`_filter_step`) and the action (``Actor.act``)."""
+        noise = None if deterministic else th.randn(deter.shape[0], self.stoch_size, device=deter.device)
+        deter, stoch = self._filter_step(obs, deter, stoch, prev_action, prev_reward, reward_now, noise)
         feat = th.cat([deter, stoch], -1)
         actor = self._modules["behavior"]._modules["actor"]
         return deter, stoch, (actor.mode(feat) if deterministic else actor.act(feat))
