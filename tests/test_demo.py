@@ -17,7 +17,7 @@ def test_demo_learning_starts_is_tads_default():
 
 def test_demo_output_says_it_is_a_smoke_run_not_a_result(tmp_path, capsys):
     torch.set_num_threads(2)
-    demo.main(["--env-id", "TadPendulumAngle-v0", "--steps", "40", "--learning-starts", "20", "--out", str(tmp_path)])
+    demo.main(["--env-id", "TadPendulumAngle-v0", "--steps", "40", "--learning-starts", "20", "--out", str(tmp_path), "--no-shipped"])
     out = capsys.readouterr().out
     assert "the first 20 with random actions" in out
     assert "| **test** | **all 2 tasks** |" in out  # the per-task table

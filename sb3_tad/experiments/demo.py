@@ -1,6 +1,9 @@
-"""The main job: list the suite, train TAD on one distribution, evaluate it zero-shot per task.
+"""The main job: the shipped agents' table, then list the suite, train TAD on one distribution, evaluate it per task.
 
-``python -m sb3_tad.experiments.demo`` prints every registered id, trains TAD-CE on ``--env-id``'s train tasks
+``python -m sb3_tad.experiments.demo`` first evaluates the trained agents that ship in ``trained/`` on their
+distribution (``--shipped-env``, zero-shot, deterministic) and prints their table beside the paper's numbers: these
+are 50k-step agents of the learning ladder, not the paper's budget (``--no-shipped`` skips it). It then prints every
+registered id, trains TAD-CE on ``--env-id``'s train tasks
 for ``--steps`` env steps, saves the model, then prints the per-task table on the train split and
 on the unseen test split. The default budget is a few minutes of CPU: a smoke run that shows every
 piece working end to end. It is not a result: after 3000 steps (1000 of them random warm-up) the
@@ -19,6 +22,7 @@ import torch
 
 import tad_envs  # noqa: F401  (registers the suite)
 from sb3_tad.experiments.evaluation import evaluate_splits, format_results
+from sb3_tad.experiments.trained import TRAINED_DIR, read_metadata, shipped_report
 from sb3_tad.tad import TAD, Dreamer, DreamerWithReward
 
 #: TAD's own default, so the demo, the class and its help text cannot disagree.
@@ -49,10 +53,27 @@ def main(argv: list[str] | None = None) -> None:
         help="torch threads (default 1: with more, a busy neighbour process slows training several-fold)",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="where the model is saved")
+    parser.add_argument("--shipped-env", default="TadHalfCheetahFwdBack-v0", help="distribution of the shipped agents' table")
+    parser.add_argument(
+        "--shipped-episodes", type=int, default=None, help="episodes per task (default: as their runs' final evaluation, 3)"
+    )
+    parser.add_argument("--trained", type=Path, default=TRAINED_DIR, help="folder of the shipped agents")
+    parser.add_argument("--no-shipped", action="store_true", help="skip the shipped agents' table")
+    parser.add_argument("--no-train", action="store_true", help="only the shipped agents' table")
     args = parser.parse_args(argv)
     if args.threads < 1:
         parser.error(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)
+
+    if not args.no_shipped:
+        if read_metadata(args.trained, args.shipped_env):
+            start = time.perf_counter()
+            print(shipped_report(args.shipped_env, args.trained, args.shipped_episodes))
+            print(f"(evaluated in {time.perf_counter() - start:.0f} s)\n")
+        else:
+            print(f"no shipped agents for {args.shipped_env} under {args.trained} (a wheel install has none)\n")
+    if args.no_train:
+        return
 
     from tad_envs.__main__ import main as list_suite
 

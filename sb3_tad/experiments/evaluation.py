@@ -20,6 +20,7 @@ Command line::
 
     python -m sb3_tad.experiments.evaluation --algo sac --env TadCheetahSpeed-v0 -f logs --n-episodes 5
     python -m sb3_tad.experiments.evaluation --algo tad --env TadCheetahSpeed-v0 --model run/best_model.zip
+    python -m sb3_tad.experiments.evaluation --algo tad --env TadHalfCheetahFwdBack-v0 -f trained   # a shipped agent
 """
 
 from __future__ import annotations
@@ -339,8 +340,9 @@ def load_run(
 
     :param algo: zoo name of the algorithm (``sb3_tad.experiments.zoo.ALGORITHMS`` or rl_zoo3's)
     :param env_id: environment id
-    :param model_path: a ``.zip``; default: found in rl_zoo3's layout ``folder/algo/env_id_<exp>``
-    :param folder: rl_zoo3 log folder
+    :param model_path: a ``.zip``; default: ``folder/env_id/algo.zip`` when ``folder`` holds shipped agents
+        (``trained/``, :mod:`sb3_tad.experiments.trained`), else found in rl_zoo3's layout ``folder/algo/env_id_<exp>``
+    :param folder: rl_zoo3 log folder, or the shipped agents' ``trained/``
     :param exp_id: rl_zoo3 experiment id (0: latest)
     :param load_best: load ``best_model.zip`` instead of the final model
     :param device: torch device
@@ -353,6 +355,11 @@ def load_run(
     from sb3_tad.experiments.zoo import algorithm_class, register_algorithms
 
     register_algorithms()
+    if model_path is None:
+        from sb3_tad.experiments.trained import agent_path, is_shipped
+
+        if is_shipped(folder, env_id, algo):  # the shipped layout: folder/<env id>/<algo>.zip (trained/)
+            model_path = agent_path(folder, env_id, algo)
     if model_path is None:
         from huggingface_sb3 import EnvironmentName
 
@@ -392,7 +399,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, SplitResult]:
     parser.add_argument("--algo", required=True, help="zoo name: tad, sac, sac_r, recurrentppo, ...")
     parser.add_argument("--env", required=True, help="environment id of the suite")
     parser.add_argument("--model", default=None, help="path of a .zip (default: found in the rl_zoo3 log folder)")
-    parser.add_argument("-f", "--folder", default="logs", help="rl_zoo3 log folder")
+    parser.add_argument("-f", "--folder", default="logs", help="rl_zoo3 log folder, or trained/ (the shipped agents)")
     parser.add_argument("--exp-id", type=int, default=0, help="rl_zoo3 experiment id (0: latest)")
     parser.add_argument("--load-best", action="store_true", help="load best_model.zip")
     parser.add_argument("--splits", nargs="+", default=list(SPLITS), choices=SPLITS)

@@ -9,6 +9,7 @@ rl_zoo3's own scripts unchanged::
 
     python -m sb3_tad.experiments.zoo train --algo tad --env TadCheetahSpeed-v0 --seed 0
     python -m sb3_tad.experiments.zoo enjoy --algo tad --env TadCheetahSpeed-v0 -f logs --load-best
+    python -m sb3_tad.experiments.zoo enjoy --algo tad --env TadHalfCheetahFwdBack-v0 -f trained   # a shipped agent
     python -m sb3_tad.experiments.zoo plot_train --algo tad --env TadCheetahSpeed-v0 -f logs
 
 Every rl_zoo3 option works (``-n``, ``--eval-freq``, ``--eval-env-kwargs``, ``-params``...);
@@ -249,6 +250,31 @@ def enjoy(argv: Sequence[str] | None = None) -> None:
     """Run ``rl_zoo3.enjoy`` with this project's algorithms registered (see :func:`enjoy_argv`)."""
     register_algorithms()
     argv = enjoy_argv(sys.argv[1:] if argv is None else argv)
+    from sb3_tad.experiments import trained
+
+    folder, env_id, algo = _option_value(argv, "-f", "--folder"), _option_value(argv, "--env"), _option_value(argv, "--algo")
+    if folder and env_id and algo and trained.is_shipped(folder, env_id, algo):
+        # a shipped agent (trained/<env>/<algo>.zip): run rl_zoo3's enjoy on a temporary rl_zoo3 layout of it
+        with trained.zoo_layout(folder, env_id, algo) as layout:
+            return _enjoy(_set_option(_set_option(argv, ("-f", "--folder"), str(layout)), ("--exp-id",), "1"))
+    _enjoy(argv)
+
+
+def _set_option(argv: Sequence[str], names: Sequence[str], value: str) -> list[str]:
+    """``argv`` with the option ``names`` (any spelling) set to ``value``."""
+    out: list[str] = []
+    skip = False
+    for token in argv:
+        if skip:
+            skip = False
+        elif token in names:
+            skip = True
+        elif not any(token.startswith(name + "=") for name in names):
+            out.append(token)
+    return [*out, names[-1], value]
+
+
+def _enjoy(argv: list[str]) -> None:
     from rl_zoo3.utils import ALGOS
     from rl_zoo3.enjoy import enjoy as zoo_enjoy
 

@@ -1,0 +1,448 @@
+"""Trained agents that ship: ``trained/<env id>/<algo>.zip`` plus ``trained/<env id>/metadata.json``.
+
+Like rl-baselines3-zoo's trained agents, but small: a shipped zip is an SB3 save of the model with its
+**optimiser states emptied** (each optimiser's ``.pth`` entry holds only its hyper-parameters, the state of an
+optimiser that has not stepped yet), no replay buffer and none of the collection state (last observation,
+episode buffers). It loads with the algorithm's own ``load`` (``TAD.load``, ``Dreamer.load``, SB3's
+``SAC.load``...), so ``predict``, ``evaluate_policy`` and rl_zoo3's ``enjoy`` work unchanged; training on from it
+restarts the optimisers' moments. ``metadata.json`` maps each algorithm of the folder to where the agent came from:
+the commit and command that trained it, env steps, seed, wall time, its train / test numbers, the export command,
+the file's size and sha256.
+
+Commands::
+
+    # a run's checkpoint -> trained/<env>/<algo>.zip (+ its entry in metadata.json); written atomically
+    python -m sb3_tad.experiments.trained export RUN/jobs/tad_s0/ckpt_50000/model.zip --algo tad \\
+        --env TadHalfCheetahFwdBack-v0 --commit 16659b9 --command "python -m benchmarks.ladder ..." \\
+        --source "learning ladder R3, 50k steps, not the issue-15 grid budget"
+    # load every shipped agent with the current code, check its metadata, predict a few steps twice
+    python -m sb3_tad.experiments.trained check
+    # the shipped agents of one distribution beside the paper's numbers (what ``make demo`` prints first)
+    python -m sb3_tad.experiments.trained table --env TadHalfCheetahFwdBack-v0 --n-episodes 3
+
+Per-task zero-shot table of one agent: ``python -m sb3_tad.experiments.evaluation --algo tad --env
+TadHalfCheetahFwdBack-v0 -f trained``; watching it with rl_zoo3: ``python -m sb3_tad.experiments.zoo enjoy --algo tad
+--env TadHalfCheetahFwdBack-v0 -f trained``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import io
+import json
+import os
+import shlex
+import subprocess
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_tad.checkpoints import atomic_path, atomic_write_json
+
+#: The repository's ``trained/`` folder (absent from a wheel install: pass ``--folder``).
+TRAINED_DIR = Path(__file__).resolve().parents[2] / "trained"
+METADATA = "metadata.json"
+
+#: Collection state of a run, not part of an agent (SB3 restores each as None).
+RUN_STATE = ["_last_obs", "_last_original_obs", "_last_episode_starts", "ep_info_buffer", "ep_success_buffer"]
+
+#: What every metadata entry holds (the test checks them).
+REQUIRED_FIELDS = (
+    "algo", "label", "class", "env_id", "file", "size_bytes", "sha256", "source", "commit", "command", "env_steps",
+    "seed", "train_seconds", "results", "evaluation", "export_command", "exported_with",
+)  # fmt: skip
+
+#: The paper's numbers (mean over 5 seeds), from ../shared/SPEC-envs.md, "Reference results": label -> return.
+PAPER_RESULTS: dict[str, dict[str, Any]] = {
+    "TadHalfCheetahFwdBack-v0": {
+        "budget": "1e7 env steps",
+        "returns": {"TAD-CE": 1455.8, "TAD-SC": 1541.5, "Dreamer": 127.4, "VariBAD": 1177.5},
+    },
+}
+
+
+# ----------------------------------------------------------------------------- paths and metadata
+def agent_path(folder: str | os.PathLike, env_id: str, algo: str) -> Path:
+    return Path(folder) / env_id / f"{algo}.zip"
+
+
+def read_metadata(folder: str | os.PathLike, env_id: str) -> dict[str, Any]:
+    """``folder/env_id/metadata.json`` (algo -> entry); empty when there is none."""
+    path = Path(folder) / env_id / METADATA
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def shipped_agents(folder: str | os.PathLike = TRAINED_DIR) -> list[tuple[str, str, Path]]:
+    """``(env_id, algo, zip path)`` of every ``folder/<env id>/<algo>.zip``, sorted."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    return [(p.parent.name, p.stem, p) for p in sorted(folder.glob("*/*.zip"))]
+
+
+def is_shipped(folder: str | os.PathLike, env_id: str, algo: str) -> bool:
+    """Whether ``folder`` holds the shipped layout for this agent (rather than rl_zoo3's ``folder/algo/env_1/``)."""
+    return agent_path(folder, env_id, algo).is_file() and (Path(folder) / env_id / METADATA).is_file()
+
+
+def sha256(path: str | os.PathLike) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(["git", *args], cwd=Path(__file__).resolve().parent, capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return out.stdout.strip()
+
+
+def _jsonable(x: Any) -> Any:
+    return json.loads(json.dumps(x, default=str))
+
+
+def _split_numbers(split: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        "mean": split["mean"],
+        "std": split["std"],
+        "tasks": [
+            {"task_id": t["task_id"], "name": t["name"], "mean": t["mean"], "std": t["std"],
+             "returns": [r[0] for r in t["returns"]]}  # fmt: skip
+            for t in split["tasks"]
+        ],
+    }
+
+
+# ----------------------------------------------------------------------------- loading
+def load_agent(path: str | os.PathLike, algo: str, device: str = "cpu", **kwargs: Any) -> Any:
+    """``algorithm_class(algo).load(path)``, with a 1-row replay buffer for off-policy algorithms (nothing to replay)."""
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    from sb3_tad.experiments.zoo import algorithm_class
+
+    cls = algorithm_class(algo)
+    if issubclass(cls, OffPolicyAlgorithm):
+        kwargs.setdefault("buffer_size", getattr(cls, "enjoy_buffer_size", 1))
+    return cls.load(path, device=device, **kwargs)
+
+
+# ----------------------------------------------------------------------------- export
+def _empty_optimizers(model: Any) -> None:
+    """Drop every optimiser's state (Adam's moments and step counts): what remains is an optimiser that has not stepped."""
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    names, _ = model._get_torch_save_params()
+    for name in names:
+        if name != "policy":
+            recursive_getattr(model, name).state.clear()
+
+
+def export_agent(
+    checkpoint: str | os.PathLike,
+    algo: str,
+    env_id: str,
+    commit: str,
+    command: str,
+    source: str,
+    folder: str | os.PathLike = TRAINED_DIR,
+    result: str | os.PathLike | None = None,
+    export_command: str | None = None,
+    note: str | None = None,
+    selection: str | None = None,
+) -> tuple[Path, dict[str, Any]]:
+    """Write ``folder/env_id/algo.zip`` (policy weights, empty optimisers) and its entry in ``metadata.json``.
+
+    :param checkpoint: the run's model zip (optimisers and all); read only
+    :param algo: zoo name (``tad``, ``dreamer``, ``sac``...)
+    :param env_id: the distribution it trained on
+    :param commit: commit of the code that trained it (resolved to the full hash when git knows it)
+    :param command: the command that trained it
+    :param source: one line: which run this is (budget, what it is not)
+    :param folder: the ``trained/`` folder
+    :param result: the harness's ``result.json`` (job spec, train seconds, final numbers); default: the one in the
+        checkpoint's job folder (``<job>/ckpt_<steps>/model.zip`` -> ``<job>/result.json``)
+    :param export_command: recorded as given (default: this process's command line)
+    :param note: anything else a reader of the metadata should know (recorded when given)
+    :param selection: how this run was picked among its seeds (e.g. ``"best of 3 seeds (mean 181.2 ± 125.7)"``)
+    :return: the zip's path and its metadata entry
+    """
+    from sb3_tad.experiments.zoo import LABELS, algorithm_class
+
+    checkpoint = Path(os.path.expandvars(str(checkpoint))).expanduser()
+    result_path = Path(result) if result is not None else checkpoint.parent.parent / "result.json"
+    run = json.loads(result_path.read_text())
+    job = run["job"]
+    if job["env_id"] != env_id:
+        raise ValueError(f"{result_path} is a run on {job['env_id']}, not {env_id}")
+    zoo_config_path = result_path.parent / "zoo" / env_id / "config.yml"
+    zoo_config = None
+    if zoo_config_path.is_file():
+        import yaml
+
+        with open(zoo_config_path) as f:
+            zoo_config = _jsonable(dict(yaml.load(f, Loader=yaml.UnsafeLoader)))  # rl_zoo3 writes an OrderedDict
+
+    model = load_agent(checkpoint, algo)
+    model.buffer_size = int(json.loads(_zip_member(checkpoint, "data"))["buffer_size"])  # the run's, not the 1-row one
+    _empty_optimizers(model)
+    buffer = io.BytesIO()
+    model.save(buffer, exclude=RUN_STATE)
+    path = agent_path(folder, env_id, algo)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buffer.getvalue())
+
+    import stable_baselines3
+    import torch
+
+    cls = algorithm_class(algo)
+    seed = int(job["seed"])
+    entry = {
+        "algo": algo,
+        "label": LABELS.get(algo, algo),
+        "class": f"{cls.__module__}.{cls.__qualname__}",
+        "env_id": env_id,
+        "file": path.name,
+        "size_bytes": path.stat().st_size,
+        "sha256": sha256(path),
+        "contents": "policy weights (world model, actor, critics), optimisers emptied, no replay buffer",
+        "source": source,
+        "commit": _git("rev-parse", commit) or commit,
+        "command": command,
+        "job": job,
+        "zoo_config": zoo_config,
+        "env_steps": int(run["timesteps"]),
+        "seed": seed,
+        **({"selection": selection} if selection else {}),
+        "train_seconds": float(run["train_seconds"]),
+        "resumed_from": int(run.get("resumed_from", 0)),
+        "results": {split: _split_numbers(run["final"][split]) for split in ("train", "test")},
+        # sb3_tad.experiments.jobs evaluates at 10_000 + seed, in min(16, n_tasks x n_episodes) envs
+        "evaluation": {"n_episodes": int(job["final_episodes"]), "seed": 10_000 + seed, "deterministic": True},
+        "checkpoint": str(checkpoint).replace(str(Path.home()), "$HOME"),
+        **({"note": note} if note else {}),
+        "export_command": export_command or shlex.join(["python", "-m", "sb3_tad.experiments.trained", *sys.argv[1:]]),
+        "exported_with": {
+            "commit": _git("rev-parse", "HEAD"),
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+        },
+    }
+    metadata = read_metadata(folder, env_id)
+    metadata[algo] = entry
+    atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
+    return path, entry
+
+
+def _zip_member(path: Path, name: str) -> bytes:
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        return archive.read(name)
+
+
+# ----------------------------------------------------------------------------- checks
+def predict_actions(model: Any, env_id: str, n_steps: int = 20, seed: int = 0) -> np.ndarray:
+    """Deterministic actions of ``n_steps`` on each test task (fresh recurrent state), from seeded resets."""
+    from sb3_tad.experiments.evaluation import make_eval_env
+
+    distribution = None
+    actions = []
+    env = make_eval_env(env_id, "test", model)
+    try:
+        distribution = env.get_attr("task_distribution")[0]
+        for k in range(len(distribution.tasks("test"))):
+            env.env_method("pin_task", k)
+            env.seed(seed)
+            obs, state, start = env.reset(), None, np.ones(1, dtype=bool)
+            for _ in range(n_steps):
+                action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
+                obs, _, _, _ = env.step(action)
+                start = np.zeros(1, dtype=bool)
+                actions.append(np.array(action, copy=True))
+    finally:
+        env.close()
+    return np.stack(actions)
+
+
+def check_agent(folder: str | os.PathLike, env_id: str, algo: str, n_steps: int = 20) -> dict[str, Any]:
+    """Load one shipped agent with the current code, check its metadata, predict ``n_steps`` per task twice.
+
+    Raises (``ValueError``, ``KeyError``, ``AssertionError``...) when the file does not load, its metadata is
+    incomplete or stale (size / sha256), or two fresh loads act differently.
+    """
+    path = agent_path(folder, env_id, algo)
+    entry = read_metadata(folder, env_id).get(algo)
+    if entry is None:
+        raise KeyError(f"{path} has no entry in {Path(folder) / env_id / METADATA}")
+    missing = [k for k in REQUIRED_FIELDS if k not in entry]
+    if missing:
+        raise KeyError(f"metadata of {path} lacks {missing}")
+    if entry["sha256"] != sha256(path) or entry["size_bytes"] != path.stat().st_size:
+        raise ValueError(f"{path} is not the file its metadata describes (sha256 / size differ): re-export it")
+    if (entry["env_id"], entry["algo"], entry["file"]) != (env_id, algo, path.name):
+        raise ValueError(f"metadata of {path} names {entry['env_id']}/{entry['file']} ({entry['algo']})")
+    first = load_agent(path, algo)
+    if type(first).__module__ + "." + type(first).__qualname__ != entry["class"]:
+        raise ValueError(f"{path} loads as {type(first).__qualname__}, metadata says {entry['class']}")
+    if first.num_timesteps != entry["env_steps"]:
+        raise ValueError(f"{path} holds {first.num_timesteps} env steps, metadata says {entry['env_steps']}")
+    a = predict_actions(first, env_id, n_steps)
+    b = predict_actions(load_agent(path, algo), env_id, n_steps)
+    if not np.array_equal(a, b):
+        raise AssertionError(f"{path}: two fresh loads predict different deterministic actions")
+    if not np.all(np.isfinite(a)) or not first.action_space.contains(a[0].reshape(first.action_space.shape).astype(np.float32)):
+        raise AssertionError(f"{path}: actions outside the action space")
+    return entry
+
+
+# ----------------------------------------------------------------------------- evaluation and the demo's table
+def evaluate_shipped(
+    env_id: str,
+    folder: str | os.PathLike = TRAINED_DIR,
+    algos: Sequence[str] | None = None,
+    split: str = "test",
+    n_episodes: int | None = None,
+    seed: int | None = None,
+) -> dict[str, tuple[Any, dict[str, Any]]]:
+    """Zero-shot evaluation of the shipped agents of ``env_id``: algo -> (SplitResult, metadata entry).
+
+    ``n_episodes`` and ``seed`` default to the run's own final evaluation (metadata ``evaluation``), which then
+    reproduces its numbers.
+    """
+    from sb3_tad.experiments.evaluation import evaluate_task_distribution
+
+    metadata = read_metadata(folder, env_id)
+    out = {}
+    for algo in algos or sorted(metadata):
+        entry = metadata[algo]
+        model = load_agent(agent_path(folder, env_id, algo), algo)
+        ev = entry["evaluation"]
+        out[algo] = (
+            evaluate_task_distribution(
+                model, env_id, split=split, n_episodes=n_episodes or ev["n_episodes"], seed=ev["seed"] if seed is None else seed
+            ),
+            entry,
+        )
+    return out
+
+
+def _order(algo: str) -> tuple[int, str]:
+    return ({"tad": 0, "tad_sc": 1, "dreamer": 2, "dreamer_r": 3}.get(algo, 9), algo)
+
+
+def format_shipped_table(env_id: str, evaluated: Mapping[str, tuple[Any, dict[str, Any]]]) -> str:
+    """Markdown: per algorithm, the per-task and mean zero-shot returns now, the run's own final numbers, the paper's."""
+    from sb3_tad.experiments.results import _pm
+
+    paper = PAPER_RESULTS.get(env_id, {"budget": "", "returns": {}})
+    first = next(iter(evaluated.values()))[0]
+    task_names = [t.name for t in first.tasks]
+    header = ["agent", *task_names, f"{first.split} (mean ± std)", "at training's end", "env steps", "run",
+              f"paper ({paper['budget']}, 5 seeds)" if paper["budget"] else "paper"]  # fmt: skip
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for algo in sorted(evaluated, key=_order):
+        r, entry = evaluated[algo]
+        n = sum(len(t.zero_shot) for t in r.tasks)
+        ref = entry["results"][r.split]["mean"]
+        value = paper["returns"].get(entry["label"])
+        row = [entry["label"], *[f"{t.mean:.1f}" for t in r.tasks], _pm(r.mean, r.std, n), f"{ref:.1f}",
+               f"{entry['env_steps'] // 1000}k",
+               ", ".join([f"seed {entry['seed']}", *([entry["selection"]] if entry.get("selection") else [])]),
+               "—" if value is None else f"{value:.1f}"]  # fmt: skip
+        lines.append("| " + " | ".join(row) + " |")
+    for label, value in paper["returns"].items():
+        if label not in {e["label"] for _, e in evaluated.values()}:
+            row = [f"{label} (not shipped)", *[""] * (len(header) - 2), f"{value:.1f}"]
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def shipped_report(env_id: str, folder: str | os.PathLike = TRAINED_DIR, n_episodes: int | None = None) -> str:
+    """The shipped agents' table with a note on what they are (the demo's first part)."""
+    evaluated = evaluate_shipped(env_id, folder, n_episodes=n_episodes)
+    entries = [e for _, e in evaluated.values()]
+    sources = sorted({e["source"] for e in entries})
+    n = sorted({r.tasks[0].returns.shape[0] for r, _ in evaluated.values()})
+    return "\n".join([
+        f"Shipped agents on {env_id} ({folder}/{env_id}/), zero-shot, deterministic, "
+        f"{'/'.join(map(str, n))} episode(s) per task:",
+        "",
+        format_shipped_table(env_id, evaluated),
+        "",
+        f"What these agents are: {'; '.join(sources)}. Short runs on this CPU (state observations), not the paper's "
+        f"budget ({PAPER_RESULTS.get(env_id, {}).get('budget', 'see SPEC-envs.md')}, 5 seeds); 'at training's end' is the "
+        "run's own final evaluation (same episode seeds, so the numbers agree). The issue-15 grids will replace them.",
+    ])  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- rl_zoo3's enjoy on a shipped agent
+@contextlib.contextmanager
+def zoo_layout(folder: str | os.PathLike, env_id: str, algo: str) -> Iterator[Path]:
+    """A temporary rl_zoo3 log folder holding the shipped agent: ``<tmp>/<algo>/<env>_1/<env>.zip`` and
+    ``<env>/config.yml`` (the run's env wrapper), so that rl_zoo3's ``enjoy -f <tmp> --exp-id 1`` runs it."""
+    import yaml
+
+    entry = read_metadata(folder, env_id)[algo]
+    config = dict(entry.get("zoo_config") or {})
+    with tempfile.TemporaryDirectory(prefix="sb3_tad_enjoy_") as tmp:
+        run = Path(tmp) / algo / f"{env_id}_1"
+        (run / env_id).mkdir(parents=True)
+        os.symlink(agent_path(folder, env_id, algo).resolve(), run / f"{env_id}.zip")
+        keep = {k: config[k] for k in ("env_wrapper", "normalize", "frame_stack") if config.get(k) is not None}
+        (run / env_id / "config.yml").write_text(yaml.safe_dump(keep))
+        yield Path(tmp)
+
+
+# ----------------------------------------------------------------------------- command line
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m sb3_tad.experiments.trained", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("export", help="a run's checkpoint -> trained/<env>/<algo>.zip + metadata.json")
+    p.add_argument("checkpoint", help="the run's model zip")
+    p.add_argument("--algo", required=True)
+    p.add_argument("--env", required=True)
+    p.add_argument("--commit", required=True, help="commit of the code that trained it")
+    p.add_argument("--command", required=True, dest="train_command", help="the command that trained it")
+    p.add_argument("--source", required=True, help="one line: which run this is")
+    p.add_argument("--result", default=None, help="the run's result.json (default: beside the checkpoint's folder)")
+    p.add_argument("--note", default=None, help="recorded in the metadata")
+    p.add_argument("--selection", default=None, help="how the run was picked among seeds (recorded)")
+    p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
+    p = sub.add_parser("check", help="load every shipped agent, check its metadata, predict twice")
+    p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
+    p = sub.add_parser("table", help="the shipped agents of one distribution beside the paper's numbers")
+    p.add_argument("--env", default="TadHalfCheetahFwdBack-v0")
+    p.add_argument("--n-episodes", type=int, default=None, help="per task (default: the run's final evaluation's)")
+    p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+
+    import torch
+
+    import tad_envs  # noqa: F401  (registers the suite)
+
+    torch.set_num_threads(1)
+    if args.command == "export":
+        path, entry = export_agent(args.checkpoint, args.algo, args.env, args.commit, args.train_command, args.source,
+                                   args.folder, args.result, note=args.note, selection=args.selection)  # fmt: skip
+        print(f"{path}: {entry['size_bytes'] / 1e6:.2f} MB, {entry['label']}, {entry['env_steps']} env steps, "
+              f"test {entry['results']['test']['mean']:.1f}")  # fmt: skip
+    elif args.command == "check":
+        agents = shipped_agents(args.folder)
+        if not agents:
+            raise SystemExit(f"no shipped agents under {args.folder}")
+        for env_id, algo, path in agents:
+            entry = check_agent(args.folder, env_id, algo)
+            print(f"ok {path} ({entry['size_bytes'] / 1e6:.2f} MB, {entry['label']}, commit {entry['commit'][:7]})")
+    else:
+        print(shipped_report(args.env, args.folder, args.n_episodes))
+
+
+if __name__ == "__main__":
+    main()
