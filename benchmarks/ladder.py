@@ -92,6 +92,10 @@ VARIANTS: dict[str, Variant] = {
     ),
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
     "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
+    "tad_auto_entropy": Variant(
+        "tad", {"behavior_kwargs": {"actor_entropy": "auto_0.1", "entropy_lr": 1.5e-3}},
+        note="learned entropy weight (SAC's rule) at train_freq x SAC's pace",
+    ),
     "tad_noise": Variant("tad", _NOISE_03, note="collection noise 0.3 (SB3 action noise)"),
     # train ratio and imagination size (issue 14): fewer or cheaper updates per env step, judged per wall-clock second
     "tad_tf10": Variant("tad", {"train_freq": 10}, note="one update per 10 env steps (default 5)"),
