@@ -82,6 +82,9 @@ VARIANTS: dict[str, Variant] = {
     "tad_next": Variant(
         "tad", {"reward_input": "gru"}, "reward_target='next'", note="GRU reads the latest reward, head predicts the next"
     ),
+    "tad_post_arrival": Variant(
+        "tad", {"reward_input": "posterior"}, "reward_target='arrival'", note="posterior route, reward timing 'arrival'"
+    ),
     "tad_post_next": Variant("tad", {"reward_input": "posterior"}, "reward_target='next'", note="the authors' route"),
     "tad_none": Variant("tad", {"reward_input": None}, note="task term only"),
     "tad_dreamer_actor": Variant(
