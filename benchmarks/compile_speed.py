@@ -61,7 +61,9 @@ def child(config: str, threads: int, pairs: int, warmup: int) -> dict[str, Any]:
     eager_warm = [update(False) for _ in range(warmup)]
     first_compiled = update(True)  # compiles the filtering loop and the rollout (forward and backward)
     second_compiled = update(True)
-    if not model.policy.world_model.use_compile or not model.policy.world_model.rssm.use_compile:
+    from sb3_tad.nets import failed_regions
+
+    if failed_regions(model.policy.world_model) or failed_regions(model.policy.world_model.rssm):
         raise RuntimeError("compiling failed (see the warning above); nothing to compare")
     eager, compiled, order = [], [], []
     for i in range(pairs):

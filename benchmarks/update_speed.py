@@ -16,7 +16,8 @@ Usage::
         --variant d4c46bc=/tmp/base --variant main=/path/to/main --variant speed=. \\
         --variant 'speed_fbgrad=.:{"reward_feedback_grad": true}' --out benchmarks/results/update_speed.json
 
-A variant is ``NAME=PATH[:POLICY_KWARGS_JSON][@ENV=VALUE,...]``.
+A variant is ``NAME=PATH[:POLICY_KWARGS_JSON][@ENV=VALUE,...]``; a ``"tad_kwargs"`` entry of the JSON goes to the
+``TAD`` constructor instead (``{"tad_kwargs": {"reward_input": "gru"}}``: the route of d4c46bc's defaults).
 """
 
 from __future__ import annotations
@@ -40,16 +41,18 @@ warnings.simplefilter("ignore")
 import tad_envs  # noqa: F401
 from sb3_tad import TAD
 spec = json.loads(os.environ["UPDATE_SPEED_SPEC"])
+policy_kwargs = dict(spec["policy_kwargs"])
+tad_kwargs = policy_kwargs.pop("tad_kwargs", {})
 t0 = time.perf_counter()
-model = TAD("MultiInputPolicy", "TadCheetahSpeed-v0", learning_starts=spec["fill"], seed=0, device="cpu",
-            **({"policy_kwargs": spec["policy_kwargs"]} if spec["policy_kwargs"] else {}))
+model = TAD("MultiInputPolicy", "TadCheetahSpeed-v0", learning_starts=spec["fill"], seed=0, device="cpu", **tad_kwargs,
+            **({"policy_kwargs": policy_kwargs} if policy_kwargs else {}))
 model.learn(spec["fill"])
 build_s = time.perf_counter() - t0
 def update():
     t = time.perf_counter()
     model.train(gradient_steps=1, batch_size=model.batch_size)
     return time.perf_counter() - t
-warm = [update() for _ in range(spec["warmup"])]
+warm = [update() for _ in range(spec["warmup"])]  # the first pays the compile of a compiled variant
 times = [update() for _ in range(spec["updates"])]
 print("UPDATE_SPEED " + json.dumps({"median_s": statistics.median(times), "times": times, "warmup_s": warm,
       "build_s": build_s, "load_avg": list(os.getloadavg()), "torch_threads": th.get_num_threads()}))

@@ -28,7 +28,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_tad.config import build_config, check_number, check_positive_int
-from sb3_tad.nets import make_optimizer
+from sb3_tad.nets import _compiled_call, compiling, make_optimizer
 from sb3_tad.world_model import WorldModel, mlp, run_mlp, symexp, symlog
 
 
@@ -391,16 +391,13 @@ class Behavior(nn.Module):
             # Until a true termination has been seen, the continue head's target was always 1; using its imperfect
             # output would let negative-reward tasks "gain" by steering towards predicted termination.
             cont = world_model.continue_prob(traj) if settings.use_continue else th.ones_like(rewards)
-            # The lambda-returns never read values[0] (the start state's): the target critic runs on traj[1:] only,
-            # and a zero row keeps the (H + 1, n) layout of lambda_return's arguments.
-            values = symexp(run_mlp(self.critic_target, traj[1:]).squeeze(-1))
-            values = th.cat([th.zeros_like(values[:1]), values])
+            args = (traj, rewards, cont, settings.gamma, settings.lambda_)
+            if compiling(world_model, "returns"):  # the world model holds the switch (policy kwarg compile)
+                returns, weights = _compiled_call(world_model, "returns", self, lambda: self._returns, args)
+            else:
+                returns, weights = self._returns(*args)
         finally:
             world_model.requires_grad_(True)
-        returns = lambda_return(rewards, values, settings.gamma * cont, settings.lambda_)  # (H, n)
-        with th.no_grad():
-            # weight of step k: the probability of still being alive there (1 at the start state)
-            weights = th.cumprod(th.cat([th.ones_like(cont[:1]), cont[1:-1]], 0), 0)
         self.return_normalizer.update(returns)
         scale = self.return_normalizer.scale
         entropy = -imagined.log_probs  # (H, n) sample estimate of the actor's entropy
@@ -422,8 +419,11 @@ class Behavior(nn.Module):
         if probe is not None:
             probe("critic")
         t1 = time.perf_counter()
-        value_pred = run_mlp(self.critic, traj[:-1].detach()).squeeze(-1)
-        critic_loss = 0.5 * (weights * (value_pred - symlog(returns.detach())) ** 2).mean()
+        args = (traj, returns, weights)
+        if compiling(world_model, "critic loss"):
+            critic_loss = _compiled_call(world_model, "critic loss", self, lambda: self._critic_loss, args)
+        else:
+            critic_loss = self._critic_loss(*args)
         check_finite("behavior", {"critic": critic_loss})
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -444,6 +444,26 @@ class Behavior(nn.Module):
             "actor_s": t1 - t0,
             "critic_s": t2 - t1,
         }
+
+    def _returns(
+        self, traj: th.Tensor, rewards: th.Tensor, cont: th.Tensor, gamma: float, lambda_: float
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """The target critic's values, the lambda-returns ``(H, n)`` and the weights of the steps ``(H, n)`` of an
+        imagined trajectory (a pure function: :meth:`update` may run it through ``torch.compile``)."""
+        # The lambda-returns never read values[0] (the start state's): the target critic runs on traj[1:] only,
+        # and a zero row keeps the (H + 1, n) layout of lambda_return's arguments.
+        values = symexp(run_mlp(self.critic_target, traj[1:]).squeeze(-1))
+        values = th.cat([th.zeros_like(values[:1]), values])
+        returns = lambda_return(rewards, values, gamma * cont, lambda_)  # (H, n)
+        with th.no_grad():
+            # weight of step k: the probability of still being alive there (1 at the start state)
+            weights = th.cumprod(th.cat([th.ones_like(cont[:1]), cont[1:-1]], 0), 0)
+        return returns, weights
+
+    def _critic_loss(self, traj: th.Tensor, returns: th.Tensor, weights: th.Tensor) -> th.Tensor:
+        """The critic's loss: the symlog lambda-returns regressed from the (detached) imagined states."""
+        value_pred = run_mlp(self.critic, traj[:-1].detach()).squeeze(-1)
+        return 0.5 * (weights * (value_pred - symlog(returns.detach())) ** 2).mean()
 
 
 class NonFiniteLossError(RuntimeError):

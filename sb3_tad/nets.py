@@ -34,6 +34,8 @@ def compile_setting(requested: bool = False) -> bool:
 
 # Compiled rollouts per world model (outside the module: state dicts, pickling and deep copies never see them).
 _COMPILED: "weakref.WeakKeyDictionary[nn.Module, dict[tuple[str, int], tuple[Any, Any, Any]]]" = weakref.WeakKeyDictionary()
+# Regions whose compile failed, per holder: they run eagerly for good.
+_FAILED: "weakref.WeakKeyDictionary[nn.Module, set[str]]" = weakref.WeakKeyDictionary()
 
 
 # Optimisers whose ``fused=True`` step (one multi-tensor kernel per step instead of ~10 kernels per parameter) is
@@ -136,8 +138,11 @@ def gaussian_kl(mean_q: th.Tensor, std_q: th.Tensor, mean_p: th.Tensor, std_p: t
 
 def _compiled_call(holder: nn.Module, name: str, owner: nn.Module | None, make: Callable[[], Callable[..., Any]], args: tuple) -> Any:
     """``make()(*args)`` through ``torch.compile``, built once per ``(holder, name, owner)``. When compiling fails: a
-    warning that names the reason, ``holder.use_compile`` off for good, and the eager function."""
+    warning that names the reason, and the eager function for that region from then on (the holder's other regions
+    keep compiling; :func:`failed_regions` lists the ones that fell back)."""
     cache = _COMPILED.setdefault(holder, {})
+    if name in _FAILED.get(holder, ()):
+        return make()(*args)
     key = (name, id(owner))
     entry = cache.get(key)
     if entry is None or (owner is not None and entry[0]() is not owner):
@@ -153,7 +158,18 @@ def _compiled_call(holder: nn.Module, name: str, owner: nn.Module | None, make: 
             RuntimeWarning,
             stacklevel=3,
         )
-        holder.use_compile = False
-        cache.clear()
+        _FAILED.setdefault(holder, set()).add(name)
+        for k in [k for k in cache if k[0] == name]:
+            del cache[k]
         return entry[2](*args)
 
+
+def compiling(holder: nn.Module, name: str) -> bool:
+    """Whether ``holder``'s region ``name`` runs through ``torch.compile``: ``holder.use_compile`` on and the
+    region has not fallen back to eager."""
+    return bool(getattr(holder, "use_compile", False)) and name not in _FAILED.get(holder, ())
+
+
+def failed_regions(holder: nn.Module) -> set[str]:
+    """The compiled regions of ``holder`` that failed to compile and run eagerly (see :func:`_compiled_call`)."""
+    return set(_FAILED.get(holder, ()))

@@ -19,7 +19,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_tad.nets import _compiled_call, elu, mlp, run_mlp, symlog
+from sb3_tad.nets import _compiled_call, compiling, elu, mlp, run_mlp, symlog
 
 RewardInput = Optional[Literal["gru", "posterior"]]
 # None: the latent reads no reward (Dreamer); the one "off" value, as for ``task_loss``
@@ -217,7 +217,7 @@ class RSSM(nn.Module):
         img_in = self.img_inputs(actions.float() * keep, gru_rew)  # (B, T, H): batched before the loop
         post_in = self.post_inputs(embed, post_rew)
         noise = th.randn(T, B, self.stoch_size, device=embed.device) if sample else None
-        if self.use_compile:
+        if compiling(self, "filter"):
             keep_t = keep.transpose(0, 1)  # (T, B, 1)
             args = (img_in, post_in, keep_t) if noise is None else (img_in, post_in, keep_t, noise)
             deter_s, stoch_s, mean_s, std_s = _compiled_call(self, "filter", None, lambda: self._filter, args)

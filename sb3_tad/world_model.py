@@ -40,7 +40,7 @@ from torch.nn import functional as F
 
 from sb3_tad.config import build_config, check_choice, check_number
 from sb3_tad.encoders import ConvDecoder, ConvEncoder, MultiDecoder, MultiEncoder, ObsLayout, observation_layout
-from sb3_tad.nets import COMPILE_ENV, _compiled_call, compile_setting, elu, gaussian_kl, mlp, run_mlp, symexp, symlog
+from sb3_tad.nets import COMPILE_ENV, _compiled_call, compile_setting, compiling, elu, gaussian_kl, mlp, run_mlp, symexp, symlog
 from sb3_tad.rssm import REWARD_INPUTS, RSSM, RewardInput, RSSMState
 from tad_envs.wrappers import ACTION_KEY, REWARD_KEY
 
@@ -137,8 +137,10 @@ class WorldModel(nn.Module):
     :param embed_size: output size of the state-vector encoder (``hidden_size`` when None)
     :param reward_target: ``"arrival"`` or ``"next"``: which reward the head predicts and, one row earlier, which
         reward the latent reads (see the module docstring)
-    :param compile: run the imagination rollout (and the filtering of :meth:`loss`) through ``torch.compile``, with an
-        eager fallback; ``SB3_TAD_COMPILE=1``/``0`` overrides it (:func:`compile_setting`)
+    :param compile: run the training regions through ``torch.compile``, each with its own eager fallback: the
+        imagination rollout, the filtering loop and the loss terms of :meth:`loss`, and the behaviour learner's
+        returns and critic loss (:meth:`sb3_tad.behavior.Behavior.update`); ``SB3_TAD_COMPILE=1``/``0`` overrides it
+        (:func:`compile_setting`)
     :param loss_config: the settings of :meth:`loss` (:class:`WorldModelLossConfig` or its dict)
     """
 
@@ -247,8 +249,8 @@ class WorldModel(nn.Module):
             action_dim = int(actor.action_dim)  # type: ignore[attr-defined]
             actor_noise = th.stack([th.randn(n, action_dim, device=deter.device) for _ in range(horizon)])
             args = (deter, stoch, start_reward, noise, actor_noise)
-            if self.use_compile:
-                name = "imagine" if not feedback_grad else "imagine_feedback_grad"  # one compiled graph per setting
+            name = "imagine" if not feedback_grad else "imagine_feedback_grad"  # one compiled graph per setting
+            if compiling(self, name):
                 out = _compiled_call(self, name, actor, lambda: self._rollout_fn(sample, feedback_grad), args)
             else:
                 out = self._rollout(sample, *args, feedback_grad)
@@ -329,13 +331,34 @@ class WorldModel(nn.Module):
         B, T = rewards.shape
         embed = self.encoder(observations, (B, T))
         states = self.rssm.observe(embed, actions, rewards, is_first)
-        feat = self.features(states.deter, states.stoch)
-
-        recon = self.decoder.loss(feat, observations).mean()
         target, valid = self.reward_targets(rewards, is_first)
+        cont_target = 1.0 - is_terminal.float()
+        args = (cfg, states, observations, target, valid, cont_target)
+        if compiling(self, "loss terms"):
+            out = _compiled_call(self, "loss terms", None, lambda: self._loss_terms, args)
+        else:
+            out = self._loss_terms(*args)
+        total, recon, reward_loss, cont_loss, kl_loss, kl_mean, prior_std, post_std = out
+        terms = {"recon": recon, "reward": reward_loss, "continue": cont_loss, "kl": kl_loss}
+        metrics = {"kl": float(kl_mean), "prior_std": float(prior_std), "post_std": float(post_std)}
+        return WorldModelLosses(total, terms, metrics, states)
+
+    def _loss_terms(
+        self,
+        cfg: WorldModelLossConfig,
+        states: RSSMState,
+        observations: dict[str, th.Tensor],
+        target: th.Tensor,
+        valid: th.Tensor,
+        cont_target: th.Tensor,
+    ) -> tuple[th.Tensor, ...]:
+        """The terms of :meth:`loss` after filtering (decoder, reward and continue heads, KL), a pure function of the
+        filtered states and the targets: ``(total, recon, reward, continue, kl, mean KL, mean prior std, mean
+        posterior std)`` (the last three detached, for the metrics)."""
+        feat = self.features(states.deter, states.stoch)
+        recon = self.decoder.loss(feat, observations).mean()
         reward_err = (run_mlp(self.reward_head, feat).squeeze(-1) - symlog(target)) ** 2
         reward_loss = 0.5 * (reward_err * valid).sum() / valid.sum().clamp(min=1.0)
-        cont_target = 1.0 - is_terminal.float()
         cont_loss = F.binary_cross_entropy_with_logits(run_mlp(self.continue_head, feat).squeeze(-1), cont_target)
 
         pm, ps = states.post_mean, states.post_std
@@ -351,6 +374,4 @@ class WorldModel(nn.Module):
             kl_loss = cfg.kl_balance * kl_prior.mean() + (1 - cfg.kl_balance) * kl_post.clamp(min=cfg.free_nats).mean()
 
         total = recon + cfg.reward_scale * reward_loss + cfg.continue_scale * cont_loss + cfg.kl_scale * kl_loss
-        terms = {"recon": recon, "reward": reward_loss, "continue": cont_loss, "kl": kl_loss}
-        metrics = {"kl": float(kl_post.detach().mean()), "prior_std": float(qs.detach().mean()), "post_std": float(ps.detach().mean())}
-        return WorldModelLosses(total, terms, metrics, states)
+        return total, recon, reward_loss, cont_loss, kl_loss, kl_post.detach().mean(), qs.detach().mean(), ps.detach().mean()

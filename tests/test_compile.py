@@ -47,11 +47,38 @@ def test_failed_compile_warns_and_falls_back_to_the_same_numbers(monkeypatch: py
         fallback = seeded_updates(**SMALL, compile="updates")
     messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
     assert any("no C++ compiler in this test" in m and "filter" in m for m in messages), messages
-    assert any("no C++ compiler in this test" in m and "imagine" in m for m in messages), messages
+    for region in ("imagine", "loss terms", "returns", "critic loss"):
+        assert any("no C++ compiler in this test" in m and region in m for m in messages), (region, messages)
     # the first failing update ran the loop without host reads (a reset by the 0/1 mask at every row): the same
     # values, but autograd sums the gradients of a state in another order, so later updates differ by rounding
     for key in LOSSES:
         np.testing.assert_allclose(fallback[key], eager[key], rtol=1e-5, atol=1e-7, err_msg=key)
+
+
+def test_one_failing_region_leaves_the_others_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A region whose compile fails runs eagerly from then on; the other regions keep their compiled functions."""
+    monkeypatch.delenv(COMPILE_ENV, raising=False)
+    built: list[str] = []
+
+    def selective_compile(fn, **kwargs):  # type: ignore[no-untyped-def]
+        name = getattr(fn, "__name__", "")
+        built.append(name)
+        if name != "_critic_loss":
+            return fn  # an identity "compiler": the eager function itself
+
+        def run(*args):  # type: ignore[no-untyped-def]
+            raise RuntimeError("this region does not compile")
+
+        return run
+
+    monkeypatch.setattr(wm_module.th, "compile", selective_compile)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        seeded_updates(**SMALL, compile="updates")
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert len(messages) == 1 and "critic loss" in messages[0] and "this region does not compile" in messages[0], messages
+    assert built.count("_critic_loss") == 1, built  # built once, never retried
+    assert {"_filter", "_loss_terms", "rollout", "_returns"} <= set(built), built
 
 
 def test_policy_kwarg_reaches_the_world_model(monkeypatch: pytest.MonkeyPatch) -> None:
