@@ -103,6 +103,10 @@ VARIANTS: dict[str, Variant] = {
     # train ratio and imagination size (issue 14): fewer or cheaper updates per env step, judged per wall-clock second
     "tad_tf10": Variant("tad", {"train_freq": 10}, note="one update per 10 env steps (default 5)"),
     "tad_tf10_b32": Variant("tad", {"train_freq": 10, "batch_size": 32}, note="one update per 10 steps, 32 sequences"),
+    "tad_ae_tf10": Variant(
+        "tad", {"train_freq": 10, "behavior_kwargs": {"actor_entropy": "auto_0.1", "entropy_lr": 3e-3}},
+        note="learned entropy weight, one update per 10 env steps (entropy_lr keeps SAC's pace per env step)",
+    ),
     "tad_img128_h10": Variant(
         "tad", {"behavior_kwargs": {"imagination_batch": 128, "imagination_horizon": 10}}, note="imagine 128 starts x 10 steps"
     ),
