@@ -93,6 +93,7 @@ VARIANTS: dict[str, Variant] = {
     "dreamer_dreamer_actor": Variant(
         "dreamer", _NOISE_03, "actor_dist='dreamer', actor_layers=4", note="dreamer-pytorch's actor and collection noise"
     ),
+    "dreamer_post": Variant("dreamer", {"reward_input": "posterior"}, note="the default posterior route, no task term"),
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
     "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
     "tad_auto_entropy": Variant(
