@@ -38,7 +38,8 @@ LEGACY_SETTINGS: dict[str, tuple[str, str]] = {
 def upgrade_attributes(attrs: dict[str, Any], action_dim: int) -> bool:
     """Map an old checkpoint's flat settings in ``attrs`` (a model's ``__dict__``) to the grouped ones, in place.
 
-    A key already present in its group wins over the flat value. ``exploration_noise > 0`` becomes a
+    The flat value wins over its group's entry: a flat setting only exists in a checkpoint saved before the groups,
+    so an entry beside it is the constructor's default that ``load`` starts from. ``exploration_noise > 0`` becomes a
     :class:`NormalActionNoise` of that std where no ``action_noise`` was set.
 
     :return: whether anything was mapped
@@ -48,7 +49,7 @@ def upgrade_attributes(attrs: dict[str, Any], action_dim: int) -> bool:
     for old, (group, key) in LEGACY_SETTINGS.items():
         if old in attrs:
             value = attrs.pop(old)
-            attrs[group] = {key: value, **(attrs.get(group) or {})}
+            attrs[group] = {**(attrs.get(group) or {}), key: value}
     if attrs.get("reward_input") == "none":
         attrs["reward_input"] = None
     sigma = float(attrs.pop("exploration_noise", 0.0))

@@ -43,7 +43,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_tad.behavior import BehaviorConfig, NonFiniteLossError, check_finite
 from sb3_tad.buffers import TaskSequenceReplayBuffer
 from sb3_tad.checkpoints import AtomicCheckpointMixin
-from sb3_tad.config import check_choice, check_positive_int
+from sb3_tad.config import check_choice, check_positive_int, config_dict
 from sb3_tad.legacy import LegacyCheckpointMixin
 from sb3_tad.policies import TADPolicy
 from sb3_tad.task_env import _env_id, check_same_tasks, check_task_labels, step_labels, task_signature, wrap_env
@@ -155,7 +155,7 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
         check_choice("task_loss", task_loss, TASK_LOSS_KINDS)
         check_positive_int("seq_len", seq_len)
         check_positive_int("batch_size", batch_size)
-        # reward_input, world_model_kwargs and behavior_kwargs are validated by the policy's parts that read them
+        # reward_input is validated by the RSSM
         self.task_loss_config = TaskLossConfig.build(task_loss_kwargs)
         super().__init__(
             policy,
@@ -188,9 +188,10 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
         if self.policy_kwargs.get("reward_target", "auto") == "auto":
             self.policy_kwargs = {**self.policy_kwargs, "reward_target": default_reward_target(reward_input)}
         self.grad_clip = grad_clip
-        self.world_model_kwargs = world_model_kwargs or {}
+        # Saved resolved (every field), so that a checkpoint keeps its settings if a default ever changes.
+        self.world_model_kwargs = config_dict(WorldModelLossConfig.build(world_model_kwargs))
         self.task_loss_kwargs = task_loss_kwargs or {}
-        self.behavior_kwargs = behavior_kwargs or {}
+        self.behavior_kwargs = config_dict(BehaviorConfig.build(behavior_kwargs))
         # resolved from task_loss_kwargs or the env's task distribution (_check_env)
         self.n_tasks = self.task_loss_config.n_tasks
         self.task_param_dim = self.task_loss_config.task_param_dim

@@ -146,6 +146,26 @@ def test_checkpoints_from_before_the_behavior_module_load(tmp_path):
     assert loaded.policy.behavior.entropy_optimizer.state_dict()["state"]
 
 
+def test_a_checkpoint_keeps_its_settings_when_the_defaults_change(tmp_path, monkeypatch):
+    """Every setting of the loss and behaviour groups is saved resolved, not only the ones a user named."""
+    import dataclasses
+
+    from sb3_tad.behavior import BehaviorConfig
+    from sb3_tad.world_model import WorldModelLossConfig
+
+    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
+    m.save(tmp_path / "model.zip")
+    saved_behavior, saved_loss = m.policy.behavior.config, m.policy.world_model.loss_config
+    for cls, field, value in ((BehaviorConfig, "actor_entropy", "auto_0.5"), (WorldModelLossConfig, "free_nats", 2.5)):
+        names = [f.name for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING]
+        defaults = list(cls.__init__.__defaults__)
+        defaults[names.index(field)] = value
+        monkeypatch.setattr(cls.__init__, "__defaults__", tuple(defaults))
+    assert BehaviorConfig().actor_entropy == "auto_0.5" and WorldModelLossConfig().free_nats == 2.5  # new defaults
+    loaded = TAD.load(tmp_path / "model.zip", env=ToySpeedEnv())
+    assert loaded.policy.behavior.config == saved_behavior and loaded.policy.world_model.loss_config == saved_loss
+
+
 def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):
     """A zip whose ``data`` holds the flat settings of before the grouped kwargs (``free_nats``, ``actor_lr``,
     ``imagination_batch``, ``task_loss_weight``, ``reward_target``, ``exploration_noise``, ``reward_input="none"``)
