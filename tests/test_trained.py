@@ -93,16 +93,33 @@ def test_shipped_agent_runs_under_evaluate_policy():
     assert np.isfinite(mean)
 
 
-def test_evaluation_cli_reproduces_the_runs_final_numbers(capsys):
+def test_a_shipped_agent_that_acts_otherwise_than_recorded_is_refused(tmp_path):
+    folder = tmp_path / "trained"
+    shutil.copytree(trained.TRAINED_DIR, folder)
+    metadata = trained.read_metadata(folder, FWD_BACK)
+    actions = np.asarray(metadata["sac"]["reference"]["actions"])
+    actions[3] += 10 * trained.PROBE_ATOL
+    metadata["sac"]["reference"]["actions"] = actions.tolist()
+    (folder / FWD_BACK / trained.METADATA).write_text(json.dumps(metadata))
+    with pytest.raises(AssertionError, match="differ from the recorded reference"):
+        trained.check_agent(folder, FWD_BACK, "sac", n_steps=2)
+
+
+def test_evaluation_cli_reproduces_the_recorded_numbers(capsys):
     entry = trained.read_metadata(trained.TRAINED_DIR, FWD_BACK)["tad"]
-    ev = entry["evaluation"]
+    ev, ref = entry["evaluation"], entry["reference"]
     results = evaluation_main(
         ["--algo", "tad", "--env", FWD_BACK, "-f", str(trained.TRAINED_DIR), "--splits", "test",
          "--n-episodes", str(ev["n_episodes"]), "--seed", str(ev["seed"])]
     )  # fmt: skip
     assert "| **test** | **all 2 tasks** |" in capsys.readouterr().out
-    expected = [t["mean"] for t in entry["results"]["test"]["tasks"]]
-    assert [t.mean for t in results["test"].tasks] == pytest.approx(expected, abs=1e-3)
+    returns = [t.mean for t in results["test"].tasks]
+    assert len(returns) == len(ref["test"]) and np.all(np.isfinite(returns))
+    here = trained.machine()
+    if here != ref["machine"]:
+        differ = {k: (ref["machine"].get(k), v) for k, v in here.items() if ref["machine"].get(k) != v}
+        pytest.skip(f"returns recorded on another machine or library build {differ}: a rollout's floats drift there")
+    assert returns == pytest.approx(ref["test"], abs=1e-6)
 
 
 def test_zoo_enjoy_runs_a_shipped_agent(capsys):

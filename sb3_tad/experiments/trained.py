@@ -7,7 +7,14 @@ episode buffers). It loads with the algorithm's own ``load`` (``TAD.load``, ``Dr
 ``SAC.load``...), so ``predict``, ``evaluate_policy`` and rl_zoo3's ``enjoy`` work unchanged; training on from it
 restarts the optimisers' moments. ``metadata.json`` maps each algorithm of the folder to where the agent came from:
 the commit and command that trained it, env steps, seed, wall time, its train / test numbers, the export command,
-the file's size and sha256.
+the file's size and sha256, and a ``reference`` recorded on one machine (below).
+
+A MuJoCo rollout amplifies float differences: the same agent, evaluated with other CPU kernels (another CPU's
+instruction set, another MuJoCo or BLAS build), acts identically to ~1e-6 for its first steps and then drifts
+apart, and its episode returns differ by tens. So ``results`` (the run's own final evaluation) reproduce exactly
+only on the machine that trained it. ``reference`` records, for the machine named in it, the first
+:data:`PROBE_STEPS` deterministic actions per test task (which every machine must reproduce to :data:`PROBE_ATOL`)
+and the per-task test returns of the run's evaluation settings (which that machine reproduces exactly).
 
 Commands::
 
@@ -17,6 +24,8 @@ Commands::
         --source "learning ladder R3, 50k steps, not the issue-15 grid budget"
     # load every shipped agent with the current code, check its metadata, predict a few steps twice
     python -m sb3_tad.experiments.trained check
+    # record each shipped agent's reference (machine, first actions, test returns) on this machine
+    python -m sb3_tad.experiments.trained reference
     # the shipped agents of one distribution beside the paper's numbers (what ``make demo`` prints first)
     python -m sb3_tad.experiments.trained table --env TadHalfCheetahFwdBack-v0 --n-episodes 3
 
@@ -55,8 +64,13 @@ RUN_STATE = ["_last_obs", "_last_original_obs", "_last_episode_starts", "ep_info
 #: What every metadata entry holds (the test checks them).
 REQUIRED_FIELDS = (
     "algo", "label", "class", "env_id", "file", "size_bytes", "sha256", "source", "commit", "command", "env_steps",
-    "seed", "train_seconds", "results", "evaluation", "export_command", "exported_with",
+    "seed", "train_seconds", "results", "evaluation", "export_command", "exported_with", "reference",
 )  # fmt: skip
+
+#: Deterministic steps per test task that ``reference`` records, and how close another machine must act them: the
+#: float differences of other kernels grow along a rollout, and over these first steps they stay far below this.
+PROBE_STEPS = 10
+PROBE_ATOL = 1e-4
 
 #: The paper's numbers (mean over 5 seeds), from ../shared/SPEC-envs.md, "Reference results": label -> return.
 PAPER_RESULTS: dict[str, dict[str, Any]] = {
@@ -233,10 +247,59 @@ def export_agent(
             "torch": torch.__version__,
         },
     }
+    entry["reference"] = reference(load_agent(path, algo), env_id, entry["evaluation"])
     metadata = read_metadata(folder, env_id)
     metadata[algo] = entry
     atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
     return path, entry
+
+
+def machine() -> dict[str, str]:
+    """What decides a rollout's floats: the CPU, the kernels torch dispatches to, the library versions."""
+    import platform
+
+    import gymnasium
+    import mujoco
+    import stable_baselines3
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    return {
+        "cpu": cpu, "cpu_capability": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__,
+        "mujoco": mujoco.__version__, "gymnasium": gymnasium.__version__, "numpy": np.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+    }  # fmt: skip
+
+
+def reference(model: Any, env_id: str, evaluation: Mapping[str, Any]) -> dict[str, Any]:
+    """This machine's :func:`machine`, the first :data:`PROBE_STEPS` deterministic actions per test task and the
+    per-task test returns of ``evaluation`` (``n_episodes``, ``seed``): what ``metadata.json`` records as
+    ``reference``."""
+    from sb3_tad.experiments.evaluation import evaluate_task_distribution
+
+    test = evaluate_task_distribution(model, env_id, split="test", n_episodes=int(evaluation["n_episodes"]), seed=int(evaluation["seed"]))
+    return {
+        "machine": machine(),
+        "actions": predict_actions(model, env_id, PROBE_STEPS).tolist(),
+        "test": [float(t.mean) for t in test.tasks],
+    }
+
+
+def record_references(folder: str | os.PathLike = TRAINED_DIR) -> list[tuple[str, str, dict[str, Any]]]:
+    """Re-record the ``reference`` of every shipped agent on this machine (the rest of each entry is kept)."""
+    out = []
+    for env_id in sorted({env_id for env_id, _, _ in shipped_agents(folder)}):
+        metadata = read_metadata(folder, env_id)
+        for algo, entry in metadata.items():
+            entry["reference"] = reference(load_agent(agent_path(folder, env_id, algo), algo), env_id, entry["evaluation"])
+            out.append((env_id, algo, entry["reference"]))
+        atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
+    return out
 
 
 def _zip_member(path: Path, name: str) -> bytes:
@@ -296,6 +359,14 @@ def check_agent(folder: str | os.PathLike, env_id: str, algo: str, n_steps: int 
     b = predict_actions(load_agent(path, algo), env_id, n_steps)
     if not np.array_equal(a, b):
         raise AssertionError(f"{path}: two fresh loads predict different deterministic actions")
+    recorded = np.asarray(entry["reference"]["actions"])
+    probe = predict_actions(first, env_id, PROBE_STEPS)
+    if probe.shape != recorded.shape or not np.allclose(probe, recorded, rtol=0.0, atol=PROBE_ATOL):
+        worst = float(np.abs(probe - recorded).max()) if probe.shape == recorded.shape else float("nan")
+        raise AssertionError(
+            f"{path}: its first {PROBE_STEPS} deterministic actions per test task differ from the recorded reference "
+            f"by up to {worst:.2e} (tolerance {PROBE_ATOL}): it does not act as the agent that was shipped"
+        )
     if not np.all(np.isfinite(a)) or not first.action_space.contains(a[0].reshape(first.action_space.shape).astype(np.float32)):
         raise AssertionError(f"{path}: actions outside the action space")
     return entry
@@ -313,7 +384,7 @@ def evaluate_shipped(
     """Zero-shot evaluation of the shipped agents of ``env_id``: algo -> (SplitResult, metadata entry).
 
     ``n_episodes`` and ``seed`` default to the run's own final evaluation (metadata ``evaluation``), which then
-    reproduces its numbers.
+    reproduces ``reference["test"]`` on the machine that recorded it (and ``results`` on the one that trained it).
     """
     from sb3_tad.experiments.evaluation import evaluate_task_distribution
 
@@ -417,6 +488,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
     p = sub.add_parser("check", help="load every shipped agent, check its metadata, predict twice")
     p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
+    p = sub.add_parser("reference", help="record each shipped agent's machine, first actions and test returns here")
+    p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
     p = sub.add_parser("table", help="the shipped agents of one distribution beside the paper's numbers")
     p.add_argument("--env", default="TadHalfCheetahFwdBack-v0")
     p.add_argument("--n-episodes", type=int, default=None, help="per task (default: the run's final evaluation's)")
@@ -440,6 +513,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         for env_id, algo, path in agents:
             entry = check_agent(args.folder, env_id, algo)
             print(f"ok {path} ({entry['size_bytes'] / 1e6:.2f} MB, {entry['label']}, commit {entry['commit'][:7]})")
+    elif args.command == "reference":
+        for env_id, algo, ref in record_references(args.folder):
+            print(f"{env_id}/{algo}: test {[round(x, 1) for x in ref['test']]} on {ref['machine']['cpu']} "
+                  f"({ref['machine']['cpu_capability']}, mujoco {ref['machine']['mujoco']})")  # fmt: skip
     else:
         print(shipped_report(args.env, args.folder, args.n_episodes))
 
