@@ -64,6 +64,21 @@ def saved_policy_class(path: pathlib.Path) -> tuple[str, str] | None:
     return strings[-2], strings[-1]
 
 
+def saved_settings(path: Any, keys: tuple[str, ...]) -> dict[str, Any]:
+    """The plain-dict entries ``keys`` of a complete SB3 zip's ``data`` (those it has), read without loading it; an
+    empty dict for a stream or an unreadable archive (SB3's loader then reports it)."""
+    if isinstance(path, io.BufferedIOBase):
+        return {}
+    target = pathlib.Path(path)
+    target = target if target.exists() else _zip_path(target)
+    try:
+        with zipfile.ZipFile(target) as archive:
+            data = json.loads(archive.read("data"))
+    except (KeyError, ValueError, zipfile.BadZipFile, OSError):
+        return {}
+    return {k: data[k] for k in keys if isinstance(data.get(k), dict)}
+
+
 def _check_policy_class(cls: type, path: pathlib.Path) -> None:
     """Raise ``ValueError`` when the zip holds a policy class that ``cls`` cannot use (another algorithm's file)."""
     saved = saved_policy_class(path)

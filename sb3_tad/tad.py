@@ -28,6 +28,7 @@ import difflib
 import time
 import warnings
 from collections import defaultdict
+from collections.abc import Mapping
 from typing import Any, Callable, ClassVar, TypeVar
 
 import gymnasium as gym
@@ -42,7 +43,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_tad.behavior import BehaviorConfig, NonFiniteLossError, check_finite
 from sb3_tad.buffers import TaskSequenceReplayBuffer
-from sb3_tad.checkpoints import AtomicCheckpointMixin
+from sb3_tad.checkpoints import AtomicCheckpointMixin, saved_settings
 from sb3_tad.config import check_choice, check_positive_int, config_dict
 from sb3_tad.legacy import LegacyCheckpointMixin
 from sb3_tad.policies import TADPolicy
@@ -55,6 +56,8 @@ __all__ = ["TAD", "Dreamer", "DreamerWithReward", "VecRewardObservation", "task_
 
 SelfTAD = TypeVar("SelfTAD", bound="TAD")
 
+# The setting groups a checkpoint saves resolved (every field): load merges given ones into them.
+_RESOLVED_GROUPS = ("world_model_kwargs", "behavior_kwargs")
 _THREADS_LOGGED = False  # the torch thread count is printed once per process (verbose >= 1)
 
 
@@ -287,7 +290,16 @@ class TAD(LegacyCheckpointMixin, AtomicCheckpointMixin, OffPolicyAlgorithm):
         Checkpoints store the training env's id and :func:`task_signature` (its training tasks); an ``env`` whose
         training tasks differ (another distribution with the same shapes, or other parameters) raises
         ``ValueError``. Checkpoints saved before the signature existed load without the check.
+
+        ``world_model_kwargs`` / ``behavior_kwargs`` given here change only the keys they name: the checkpoint's
+        other settings stay (rl_zoo3 resumes a run with its YAML's groups as ``load`` arguments). Other arguments
+        replace the saved attribute, as in SB3.
         """
+        saved = saved_settings(path, _RESOLVED_GROUPS)
+        for group in _RESOLVED_GROUPS:
+            if kwargs.get(group) is not None and group in saved:
+                given = kwargs[group]
+                kwargs[group] = {**saved[group], **(dict(given) if isinstance(given, Mapping) else config_dict(given))}
         model = super().load(path, env, *args, **kwargs)
         check_same_tasks(path, model)
         return model

@@ -166,6 +166,19 @@ def test_a_checkpoint_keeps_its_settings_when_the_defaults_change(tmp_path, monk
     assert loaded.policy.behavior.config == saved_behavior and loaded.policy.world_model.loss_config == saved_loss
 
 
+def test_load_changes_only_the_settings_it_names(tmp_path):
+    """``load(path, behavior_kwargs=...)`` (how rl_zoo3 resumes a run) keeps the checkpoint's other settings."""
+    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(
+        TINY, behavior_kwargs=dict(actor_entropy=1e-3, lambda_=0.9), world_model_kwargs=dict(free_nats=2.0),
+    ))  # fmt: skip
+    m.save(tmp_path / "model.zip")
+    loaded = TAD.load(tmp_path / "model.zip", env=ToySpeedEnv(), behavior_kwargs=dict(imagination_batch=4),
+                      world_model_kwargs=dict(kl_scale=0.5))  # fmt: skip
+    behavior, loss = loaded.policy.behavior.config, loaded.policy.world_model.loss_config
+    assert (behavior.actor_entropy, behavior.lambda_, behavior.imagination_batch) == (1e-3, 0.9, 4)
+    assert (loss.free_nats, loss.kl_scale) == (2.0, 0.5)
+
+
 def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):
     """A zip whose ``data`` holds the flat settings of before the grouped kwargs (``free_nats``, ``actor_lr``,
     ``imagination_batch``, ``task_loss_weight``, ``reward_target``, ``exploration_noise``, ``reward_input="none"``)

@@ -194,7 +194,8 @@ def _seeded_losses(tiny_kwargs: dict, optimizer_kwargs: dict | None, updates: in
     for _ in range(updates):
         model.train(gradient_steps=1, batch_size=model.batch_size)
         out.append({k: float(v) for k, v in model.logger.name_to_value.items() if k.startswith("train/") and not k.endswith("_s")})
-    optimizers = [model.policy.wm_optimizer, *model.policy.behavior.optimizers().values()]
+    # the entropy coefficient's Adam is SAC's own (its lr only), not built from optimizer_kwargs
+    optimizers = [model.policy.wm_optimizer, model.policy.behavior.actor_optimizer, model.policy.behavior.critic_optimizer]
     return out, optimizers
 
 
