@@ -244,15 +244,16 @@ class BehaviorConfig:
 
     :param actor_lr: actor learning rate
     :param critic_lr: critic learning rate
-    :param actor_entropy: entropy bonus weight (returns are normalised, so this is scale-free), or ``"auto"`` /
-        ``"auto_<init>"`` (SB3 SAC's ``ent_coef`` convention, :func:`parse_entropy`): a coefficient learned so that
-        the actor's entropy stays near ``target_entropy``, starting at 1 (or ``<init>``). A fixed small weight lets
-        the tanh actor saturate: once its pre-tanh means are a few units large, tanh' ~ 0 starves the return
-        gradient and a constant action sticks; the learned coefficient rises as the entropy falls and pulls the
-        means back.
+    :param actor_entropy: ``"auto"`` / ``"auto_<init>"`` (SB3 SAC's ``ent_coef`` convention, :func:`parse_entropy`;
+        default ``"auto_0.1"``): a coefficient learned so that the actor's entropy stays near ``target_entropy``,
+        starting at 1 (or ``<init>``); or a fixed entropy bonus weight (returns are normalised, so it is scale-free;
+        DreamerV3: 3e-4). A fixed small weight lets the tanh actor saturate: once its pre-tanh means are a few
+        units large, tanh' ~ 0 starves the return gradient and a constant action sticks; the learned coefficient
+        rises as the entropy falls and pulls the means back.
     :param target_entropy: entropy target of a learned coefficient; ``"auto"`` is ``-action_dim`` (SAC's default)
     :param entropy_lr: learning rate of the learned coefficient (``actor_lr`` when None). SAC moves its coefficient
-        once per env step; at one update per ``train_freq`` steps the same rate needs a ``train_freq`` times larger lr.
+        once per env step at 3e-4; at one update per ``train_freq`` steps the same pace needs a ``train_freq`` times
+        larger lr: the default 1.5e-3 is that for TAD's default ``train_freq=5``.
     :param lambda_: TD(lambda) parameter of imagined returns
     :param imagination_horizon: imagined steps per start state
     :param imagination_batch: posterior states (drawn at random from the batch) that start imagination
@@ -260,9 +261,9 @@ class BehaviorConfig:
 
     actor_lr: float = 2e-4
     critic_lr: float = 3e-4
-    actor_entropy: float | str = 3e-4
+    actor_entropy: float | str = "auto_0.1"
     target_entropy: float | str = "auto"
-    entropy_lr: float | None = None
+    entropy_lr: float | None = 1.5e-3
     lambda_: float = 0.95
     imagination_horizon: int = 15
     imagination_batch: int = 256

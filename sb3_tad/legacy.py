@@ -8,15 +8,21 @@ Two layouts changed since the first checkpoints:
   ``world_model_kwargs`` / ``behavior_kwargs`` / ``task_loss_kwargs``, ``reward_target`` moved into
   ``policy_kwargs``, ``exploration_noise`` became SB3's ``action_noise``, and ``reward_input="none"`` became
   ``None`` (:func:`upgrade_attributes`, run on the attributes SB3's ``load`` restored).
+
+Since checkpoints save every setting resolved, a default that changes later needs an entry here for the checkpoints
+saved before (:data:`LEGACY_BEHAVIOR_DEFAULTS`: the fixed entropy weight of before the learned coefficient).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.noise import NormalActionNoise
+
+from sb3_tad.behavior import BehaviorConfig
 
 # old flat attribute -> (group attribute, key in the group)
 LEGACY_SETTINGS: dict[str, tuple[str, str]] = {
@@ -58,6 +64,11 @@ def upgrade_attributes(attrs: dict[str, Any], action_dim: int) -> bool:
     return True
 
 
+#: Behaviour defaults that changed after checkpoints began to save every setting: what a checkpoint saved before
+#: then trained with (a fixed entropy weight) where its ``behavior_kwargs`` does not say.
+LEGACY_BEHAVIOR_DEFAULTS: dict[str, Any] = {"actor_entropy": 3e-4, "entropy_lr": None}
+BEHAVIOR_FIELDS = tuple(f.name for f in dataclasses.fields(BehaviorConfig))
+
 # TADPolicy constructor arguments that became behavior_kwargs keys
 _LEGACY_POLICY_ARGS = ("actor_lr", "critic_lr", "actor_entropy", "target_entropy", "entropy_lr")
 
@@ -92,6 +103,10 @@ class LegacyCheckpointMixin:
         kwargs = self.__dict__.get("policy_kwargs") or {}
         if "reward_target" not in kwargs:
             self.policy_kwargs = {**kwargs, "reward_target": "arrival"}  # type: ignore[attr-defined]
+        # Saved before TAD wrote every behaviour setting (a partial dict): the defaults of then fill the gaps.
+        behavior = self.__dict__.get("behavior_kwargs") or {}
+        if not isinstance(behavior, BehaviorConfig) and set(BEHAVIOR_FIELDS) - set(behavior):
+            self.behavior_kwargs = {**LEGACY_BEHAVIOR_DEFAULTS, **behavior}  # type: ignore[attr-defined]
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
         """SB3's ``set_parameters``; also accepts the parameter names of checkpoints from before ``policy.behavior``."""

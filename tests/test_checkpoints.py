@@ -179,6 +179,28 @@ def test_load_changes_only_the_settings_it_names(tmp_path):
     assert (loss.free_nats, loss.kl_scale) == (2.0, 0.5)
 
 
+def test_a_checkpoint_saved_with_partial_behaviour_settings_keeps_the_entropy_rule_it_trained_with(tmp_path):
+    """Before every setting was saved, a checkpoint held only the ones its user named; the entropy default has
+    changed since (a learned coefficient), so what it does not name is the fixed weight of then."""
+    import zipfile
+
+    assert TAD("MultiInputPolicy", ToySpeedEnv(), **TINY).policy.behavior.config.actor_entropy == "auto_0.1"
+    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(TINY, behavior_kwargs=dict(actor_entropy=3e-4)))
+    m.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as src:
+        members = {name: src.read(name) for name in src.namelist()}
+    data = save_util.json_to_data(members["data"].decode())
+    data["behavior_kwargs"] = {"imagination_batch": 8}  # what TINY names
+    members["data"] = save_util.data_to_json(data).encode()
+    with zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for name, raw in members.items():
+            dst.writestr(name, raw)
+    loaded = TAD.load(tmp_path / "old.zip", env=ToySpeedEnv())
+    config = loaded.policy.behavior.config
+    assert (config.actor_entropy, config.entropy_lr, config.imagination_batch) == (3e-4, None, 8)
+    assert loaded.policy.behavior.log_entropy_coef is None
+
+
 def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):
     """A zip whose ``data`` holds the flat settings of before the grouped kwargs (``free_nats``, ``actor_lr``,
     ``imagination_batch``, ``task_loss_weight``, ``reward_target``, ``exploration_noise``, ``reward_input="none"``)
@@ -190,7 +212,7 @@ def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):
     from sb3_tad import Dreamer
 
     m = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **with_settings(
-        TINY, world_model_kwargs=dict(free_nats=2.0), behavior_kwargs=dict(actor_lr=1e-4, lambda_=0.9),
+        TINY, world_model_kwargs=dict(free_nats=2.0), behavior_kwargs=dict(actor_lr=1e-4, lambda_=0.9, actor_entropy=3e-4),
         policy_kwargs=dict(reward_target="next"),
     ))  # fmt: skip
     m.learn(60)
