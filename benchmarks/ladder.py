@@ -98,7 +98,10 @@ VARIANTS: dict[str, Variant] = {
     "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
     "tad_auto_entropy": Variant(
         "tad", {"behavior_kwargs": {"actor_entropy": "auto_0.1", "entropy_lr": 1.5e-3}},
-        note="learned entropy weight (SAC's rule) at train_freq x SAC's pace",
+        note="learned entropy weight (SAC's rule) at train_freq x SAC's pace (the class default from 3e51dae)",
+    ),
+    "tad_fixed_entropy": Variant(
+        "tad", {"behavior_kwargs": {"actor_entropy": 3e-4, "entropy_lr": None}}, note="fixed entropy weight 3e-4 (before 3e51dae)"
     ),
     "tad_noise": Variant("tad", _NOISE_03, note="collection noise 0.3 (SB3 action noise)"),
     # train ratio and imagination size (issue 14): fewer or cheaper updates per env step, judged per wall-clock second
