@@ -9,8 +9,9 @@ Two layouts changed since the first checkpoints:
   ``policy_kwargs``, ``exploration_noise`` became SB3's ``action_noise``, and ``reward_input="none"`` became
   ``None`` (:func:`upgrade_attributes`, run on the attributes SB3's ``load`` restored).
 
-Since checkpoints save every setting resolved, a default that changes later needs an entry here for the checkpoints
-saved before (:data:`LEGACY_BEHAVIOR_DEFAULTS`: the fixed entropy weight of before the learned coefficient).
+Checkpoints now save every loss and behaviour setting resolved, so later changes of a default need nothing here.
+Those saved before hold only the settings their user named: :data:`LEGACY_BEHAVIOR_DEFAULTS` fills the others with
+the defaults they trained with where those have changed since (the fixed entropy weight of before the learned one).
 """
 
 from __future__ import annotations
