@@ -45,16 +45,24 @@ def _check_archive(path: pathlib.Path) -> None:
         raise ValueError(f"corrupt checkpoint {str(path)!r}: member {bad!r} fails its CRC check")
 
 
+def _saved_data(path: pathlib.Path) -> dict[str, Any] | None:
+    """The JSON ``data`` member of an SB3 zip, unparsed beyond JSON; None when the archive has none readable."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return json.loads(archive.read("data"))
+    except (KeyError, ValueError, zipfile.BadZipFile, OSError):
+        return None
+
+
 def saved_policy_class(path: pathlib.Path) -> tuple[str, str] | None:
     """``(module, qualname)`` of the policy class a complete SB3 zip saved, read without importing it.
 
     None when the archive has no readable ``data`` member or its ``policy_class`` entry is not a pickled class
     reference (the caller then leaves the judgement to SB3's loader).
     """
+    data = _saved_data(path)
     try:
-        with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data"))
-        payload = base64.b64decode(data["policy_class"][":serialized:"])
+        payload = base64.b64decode(data["policy_class"][":serialized:"])  # type: ignore[index]
         strings = [arg for op, arg, _ in pickletools.genops(payload) if isinstance(arg, str)]
     except (KeyError, TypeError, ValueError, zipfile.BadZipFile, OSError):
         return None
@@ -70,12 +78,7 @@ def saved_settings(path: Any, keys: tuple[str, ...]) -> dict[str, Any]:
     if isinstance(path, io.BufferedIOBase):
         return {}
     target = pathlib.Path(path)
-    target = target if target.exists() else _zip_path(target)
-    try:
-        with zipfile.ZipFile(target) as archive:
-            data = json.loads(archive.read("data"))
-    except (KeyError, ValueError, zipfile.BadZipFile, OSError):
-        return {}
+    data = _saved_data(target if target.exists() else _zip_path(target)) or {}
     return {k: data[k] for k in keys if isinstance(data.get(k), dict)}
 
 
