@@ -114,6 +114,12 @@ VARIANTS: dict[str, Variant] = {
     "tad_img128_h10": Variant(
         "tad", {"behavior_kwargs": {"imagination_batch": 128, "imagination_horizon": 10}}, note="imagine 128 starts x 10 steps"
     ),
+    # TAD-SC's positives (the paper's temperature 0.1 kept: a variant's task_loss_kwargs replace the YAML's)
+    "tad_sc": Variant("tad_sc", note="TAD-SC, every same-task step of the batch a positive (the class default)"),
+    "tad_sc_per_step": Variant(
+        "tad_sc", {"task_loss_kwargs": {"sc_temperature": 0.1, "sc_positives": "per_step"}},
+        note="TAD-SC, the authors' form: contrast per time step, one positive per anchor",
+    ),
     "tad_authors_loss": Variant(
         "tad",
         {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}, "task_loss_kwargs": {"weight": 0.25}},
