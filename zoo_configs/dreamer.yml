@@ -99,7 +99,7 @@ TadWalkerCheetahHopper-v0:
 
 TadHalfCheetahFwdBack-v0:
   <<: *mujoco
-  n_timesteps: !!float 3e4  # paper-scale: 1e7 (the paper's table)
+  n_timesteps: !!float 3e5  # the results grid's budget; paper-scale: 1e7 (the paper's table)
 TadHalfCheetahVel-v0:
   <<: *mujoco
   n_timesteps: !!float 3e4  # paper-scale: 1e7 (the paper's table)
