@@ -200,3 +200,12 @@ def test_ladder_r4_rows_and_table(tmp_path: Path) -> None:
     summary = ladder.write_table(tmp_path)
     assert set(summary["rows"]) == {f"R4/{v}" for v in ladder.R4_LEARNERS}
     assert "| R4 | tad |" in (tmp_path / "ladder.md").read_text()
+
+
+def test_reference_update_names_a_missing_checkout(tmp_path: Path) -> None:
+    """The dreamer-pytorch side-by-side benchmark says what it needs when the path is not a checkout."""
+    from benchmarks import reference_update
+
+    (tmp_path / "models.py").write_text("")
+    with pytest.raises(FileNotFoundError, match=r"not a dreamer-pytorch checkout: models.py and utils.py"):
+        reference_update.main(["--reference", str(tmp_path)])
