@@ -123,6 +123,21 @@ def test_jobs_run_seed_major_with_their_own_overrides():
     assert jobs[0].hyperparams == {"gamma": 0.9} and jobs[1].hyperparams == {"gamma": 0.9, "tau": 0.01}
 
 
+def test_progress_tells_apart_jobs_of_the_same_name_in_different_grids(tmp_path):
+    """The ladder runs one grid per variant, each with a ``tad_s0``: one finishing must not hide the others."""
+    ladder_jobs = [j for v in ("noise", "bounded") for j in grid.make_jobs(["tad"], [0], "TadPendulumAngle-v0", 100, tmp_path / "R1" / v)]
+    labels = grid.job_labels(ladder_jobs)
+    assert sorted(labels.values()) == ["bounded/tad_s0", "noise/tad_s0"]
+    second = ladder_jobs[1]
+    second.dir.mkdir(parents=True)
+    (second.dir / "progress.json").write_text(json.dumps({"timesteps": 40, "total": 100}))
+    line = grid._progress_line(ladder_jobs, {ladder_jobs[0].dir}, labels)
+    assert line.endswith("1/2 done | bounded/tad_s0 40%"), line
+    # one grid keeps the plain names
+    one_grid = grid.make_jobs(["tad", "sac"], [0, 1], "TadPendulumAngle-v0", 100, tmp_path / "g")
+    assert sorted(grid.job_labels(one_grid).values()) == ["sac_s0", "sac_s1", "tad_s0", "tad_s1"]
+
+
 def test_threads_flag_is_checked(capsys):
     with pytest.raises(SystemExit):
         grid.main(["--env", ENV_ID, "--algos", "sac", "-n", "10", "--out", "out", "--threads", "0"])

@@ -89,23 +89,35 @@ def make_jobs(
     ]
 
 
-def _progress_line(jobs: Sequence[Job], done: set[str]) -> str:
+def job_labels(jobs: Sequence[Job]) -> dict[Path, str]:
+    """A readable label per job folder: the job's name, or, where names repeat (the ladder runs one grid per
+    rung and variant, all named ``<algo>_s<seed>``), its folder relative to the folders' common parent."""
+    names = [job.name for job in jobs]
+    if len(set(names)) == len(names):
+        return {job.dir: job.name for job in jobs}
+    root = Path(os.path.commonpath([str(job.dir) for job in jobs]))
+    return {job.dir: str(job.dir.relative_to(root)).replace(os.sep + "jobs" + os.sep, "/") for job in jobs}
+
+
+def _progress_line(jobs: Sequence[Job], done: set[Path], labels: Mapping[Path, str]) -> str:
     parts = []
     for job in jobs:
-        if job.name in done:
+        if job.dir in done:
             continue
         path = job.dir / "progress.json"
         try:
             p = json.loads(path.read_text())
-            parts.append(f"{job.name} {100 * p['timesteps'] / p['total']:.0f}%")
+            parts.append(f"{labels[job.dir]} {100 * p['timesteps'] / p['total']:.0f}%")
         except (OSError, json.JSONDecodeError, KeyError, ZeroDivisionError):
-            parts.append(f"{job.name} -")
+            parts.append(f"{labels[job.dir]} -")
     return f"[{time.strftime('%H:%M:%S')}] {len(done)}/{len(jobs)} done" + (" | " + " | ".join(parts) if parts else "")
 
 
 def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: Callable[[str], None]) -> list[dict[str, Any]]:
-    results: dict[str, dict[str, Any]] = {}
-    done: set[str] = set()
+    # keyed by folder, not name: jobs of different grids (the ladder's variants) share names
+    results: dict[Path, dict[str, Any]] = {}
+    done: set[Path] = set()
+    labels = job_labels(jobs)
     last_status = 0.0
     # spawn: fresh interpreters (no forked torch/MuJoCo state), the same on Linux, macOS and Windows.
     pool = ProcessPoolExecutor(max_workers=max_workers, mp_context=get_context("spawn"))
@@ -116,19 +128,19 @@ def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: 
             finished, pending = wait(pending, timeout=min(status_every, 5.0), return_when=FIRST_COMPLETED)
             for fut in finished:
                 job = futures[fut]
-                results[job.name] = fut.result()
-                done.add(job.name)
-                status = "FAILED (see error.txt)" if "error" in results[job.name] else "done"
-                log(f"{job.name}: {status}")
+                results[job.dir] = fut.result()
+                done.add(job.dir)
+                status = "FAILED (see error.txt)" if "error" in results[job.dir] else "done"
+                log(f"{labels[job.dir]}: {status}")
             if finished or time.time() - last_status >= status_every:
-                log(_progress_line(jobs, done))
+                log(_progress_line(jobs, done, labels))
                 last_status = time.time()
     except KeyboardInterrupt:
         log("interrupted: the checkpoints are kept, rerun the same command to resume")
         _terminate_workers(pool)
         raise
     pool.shutdown()
-    return [results[job.name] for job in jobs]
+    return [results[job.dir] for job in jobs]
 
 
 def _terminate_workers(pool: ProcessPoolExecutor) -> None:
@@ -154,21 +166,22 @@ def _run_ray(
     ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
     remote = ray.remote(_run_job_safely)
     refs = {remote.options(num_cpus=job.threads).remote(job): job for job in jobs}
-    results: dict[str, dict[str, Any]] = {}
-    done: set[str] = set()
+    results: dict[Path, dict[str, Any]] = {}
+    done: set[Path] = set()
+    labels = job_labels(jobs)
     pending = list(refs)
     last_status = 0.0
     while pending:
         finished, pending = ray.wait(pending, num_returns=1, timeout=min(status_every, 5.0))
         for ref in finished:
             job = refs[ref]
-            results[job.name] = ray.get(ref)
-            done.add(job.name)
-            log(f"{job.name}: {'FAILED (see error.txt)' if 'error' in results[job.name] else 'done'}")
+            results[job.dir] = ray.get(ref)
+            done.add(job.dir)
+            log(f"{labels[job.dir]}: {'FAILED (see error.txt)' if 'error' in results[job.dir] else 'done'}")
         if finished or time.time() - last_status >= status_every:
-            log(_progress_line(jobs, done))
+            log(_progress_line(jobs, done, labels))
             last_status = time.time()
-    return [results[job.name] for job in jobs]
+    return [results[job.dir] for job in jobs]
 
 
 def run_grid(
