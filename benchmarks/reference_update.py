@@ -32,9 +32,8 @@ import platform
 import statistics
 import subprocess
 import sys
-import time
 import types
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -134,19 +133,11 @@ class ReferenceUpdate:
         self.value_opt.step()
 
 
-def _median_seconds(fn: Callable[[], Any], warmup: int, updates: int) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(updates):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def run(reference: Path, threads: int, rounds: int, warmup: int, updates: int, compile_ours: bool) -> dict[str, Any]:
-    from benchmarks.throughput import MAIN_ENV, build_model, update_configs
+    from benchmarks.throughput import MAIN_ENV, _time_call, build_model, update_configs
+
+    if warmup < 1 or updates < 1:
+        raise ValueError(f"warmup and updates must be >= 1, got {warmup} and {updates}")
 
     th.set_num_threads(threads)
     models, utils = _import_reference(reference)
@@ -154,9 +145,7 @@ def run(reference: Path, threads: int, rounds: int, warmup: int, updates: int, c
     if compile_ours:
         cfg = {**cfg, "policy_kwargs": {**cfg["policy_kwargs"], "compile": True}}
     ours_model = build_model(cfg, fill_steps=2 * cfg["batch_size"] * cfg["seq_len"])
-    obs_size = int(ours_model.observation_space["obs"].shape[0]) if "obs" in ours_model.observation_space.spaces else None
-    if obs_size is None:
-        raise RuntimeError(f"expected a Dict observation with an 'obs' entry, got {ours_model.observation_space}")
+    obs_size = int(ours_model.observation_space["obs"].shape[0])  # the state vector (the Dict's other entry: the reward)
     action_size = int(ours_model.action_space.shape[0])
     theirs = ReferenceUpdate(models, utils, obs_size, action_size)
 
@@ -170,7 +159,9 @@ def run(reference: Path, threads: int, rounds: int, warmup: int, updates: int, c
             order.reverse()
         row = {"round": r, "load_1min": os.getloadavg()[0]}
         for name, fn in order:
-            row[name] = _median_seconds(fn, warmup, updates)
+            for _ in range(warmup - 1):  # _time_call warms up once more itself
+                fn()
+            row[name] = _time_call(fn, min_time=0.0, min_reps=updates)
         per_round.append(row)
         print(json.dumps(row), flush=True)
     ratio = statistics.median(row["dreamer_pytorch"] / row["ours"] for row in per_round)
