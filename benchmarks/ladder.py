@@ -114,6 +114,9 @@ VARIANTS: dict[str, Variant] = {
     "tad_img128_h10": Variant(
         "tad", {"behavior_kwargs": {"imagination_batch": 128, "imagination_horizon": 10}}, note="imagine 128 starts x 10 steps"
     ),
+    "tad_img64_h10": Variant(
+        "tad", {"behavior_kwargs": {"imagination_batch": 64, "imagination_horizon": 10}}, note="imagine 64 starts x 10 steps"
+    ),
     # TAD-SC's positives (the paper's temperature 0.1 kept: a variant's task_loss_kwargs replace the YAML's)
     "tad_sc": Variant("tad_sc", note="TAD-SC, every same-task step of the batch a positive (the class default)"),
     "tad_sc_per_step": Variant(
