@@ -95,6 +95,7 @@ VARIANTS: dict[str, Variant] = {
     ),
     "dreamer_post": Variant("dreamer", {"reward_input": "posterior"}, note="the default posterior route, no task term"),
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
+    "dreamer_bounded_actor": Variant("dreamer", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
     "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
     "tad_auto_entropy": Variant(
         "tad", {"behavior_kwargs": {"actor_entropy": "auto_0.1", "entropy_lr": 1.5e-3}},
