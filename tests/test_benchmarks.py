@@ -225,3 +225,16 @@ def test_eval_modes_reports_both_ways_of_acting(tmp_path: Path) -> None:
     assert len(first["deterministic_tasks"]) == len(first["sampled_tasks"]) >= 2
     assert first["deterministic_tasks"] != first["sampled_tasks"]
     assert len((tmp_path / "modes.jsonl").read_text().splitlines()) == 2
+
+
+def test_update_speed_times_updates_and_learn_end_to_end(tmp_path: Path) -> None:
+    """One round of one variant (this tree) in a child process: s/update and, with --learn-steps, env steps/s."""
+    from benchmarks import update_speed
+
+    root = str(Path(__file__).resolve().parents[1])
+    out = tmp_path / "us.json"
+    argv = ["--variant", f"here={root}", "--rounds", "1", "--fill", "60", "--warmup", "1", "--updates", "1", "--learn-steps", "20", "--out", str(out)]
+    results = update_speed.main(argv)
+    (variant,) = results["variants"]
+    assert variant["round_medians"][0] > 0 and variant["round_fps"][0] > 0 and variant["fps_ratio_vs_reference"] == 1.0
+    assert "env steps/s over learn(20)" in out.with_suffix(".md").read_text()
