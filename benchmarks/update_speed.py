@@ -7,8 +7,8 @@ one child process per variant, the order rotated from round to round; a child bu
 replay with random actions, runs ``--warmup`` updates and times ``--updates`` more, and reports their median. The
 ratio of two variants is the median over rounds of the ratio of their per-round medians, so both saw about the same
 machine load; the load average is recorded per child. ``--learn-steps N`` then has each child time ``learn`` over N
-more env steps (acting, env steps and the updates of the variant's ``train_freq``): env steps per second end to end. Children only use the public constructor, so a checkout
-from before the grouped settings (flat arguments) works too.
+more env steps (acting, env steps and the updates of the variant's ``train_freq``): env steps per second end to end.
+Children only use the public constructor, so a checkout from before the grouped settings (flat arguments) works too.
 
 Usage::
 
