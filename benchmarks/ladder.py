@@ -129,6 +129,10 @@ VARIANTS: dict[str, Variant] = {
         {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}, "task_loss_kwargs": {"weight": 0.25}},
         note="the authors' loss balance: plain KL, 3 free nats, task weight 0.5 on their scale",
     ),
+    "dreamer_authors_loss": Variant(
+        "dreamer", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
+        note="the authors' world-model loss balance (a world-model default is Dreamer's too)",
+    ),
 }
 
 
