@@ -95,7 +95,6 @@ VARIANTS: dict[str, Variant] = {
     ),
     "dreamer_post": Variant("dreamer", {"reward_input": "posterior"}, note="the default posterior route, no task term"),
     "tad_bounded_actor": Variant("tad", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
-    "dreamer_bounded_actor": Variant("dreamer", {}, "actor_dist='bounded_normal'", note="DreamerV3's actor"),
     "tad_feedback_grad": Variant("tad", {}, "reward_feedback_grad=True", note="imagined rewards fed back with their gradient"),
     "tad_auto_entropy": Variant(
         "tad", {"behavior_kwargs": {"actor_entropy": "auto_0.1", "entropy_lr": 1.5e-3}},
@@ -128,10 +127,6 @@ VARIANTS: dict[str, Variant] = {
         "tad",
         {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}, "task_loss_kwargs": {"weight": 0.25}},
         note="the authors' loss balance: plain KL, 3 free nats, task weight 0.5 on their scale",
-    ),
-    "dreamer_authors_loss": Variant(
-        "dreamer", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
-        note="the authors' world-model loss balance (a world-model default is Dreamer's too)",
     ),
 }
 

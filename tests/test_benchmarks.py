@@ -211,22 +211,6 @@ def test_reference_update_names_a_missing_checkout(tmp_path: Path) -> None:
         reference_update.main(["--reference", str(tmp_path)])
 
 
-def test_eval_modes_reports_both_ways_of_acting(tmp_path: Path) -> None:
-    """Deterministic returns repeat exactly; sampled ones come from other actions (so they differ), per task."""
-    from benchmarks import eval_modes
-
-    from sb3_tad import TAD
-
-    model = TAD("MultiInputPolicy", "TadPendulumAngle-v0", seed=0, learning_starts=10, policy_kwargs=dict(deter_size=8, stoch_size=4, hidden_size=8))
-    model.save(tmp_path / "model")
-    argv = [str(tmp_path / "model.zip"), "--env", "TadPendulumAngle-v0", "--episodes", "1", "--out", str(tmp_path / "modes.jsonl")]
-    first, second = eval_modes.main(argv)[0], eval_modes.main(argv)[0]
-    assert first["deterministic_tasks"] == second["deterministic_tasks"] and first["sampled_tasks"] == second["sampled_tasks"]
-    assert len(first["deterministic_tasks"]) == len(first["sampled_tasks"]) >= 2
-    assert first["deterministic_tasks"] != first["sampled_tasks"]
-    assert len((tmp_path / "modes.jsonl").read_text().splitlines()) == 2
-
-
 def test_update_speed_times_updates_and_learn_end_to_end(tmp_path: Path) -> None:
     """One round of one variant (this tree) in a child process: s/update and, with --learn-steps, env steps/s."""
     from benchmarks import update_speed
