@@ -128,6 +128,10 @@ VARIANTS: dict[str, Variant] = {
         {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}, "task_loss_kwargs": {"weight": 0.25}},
         note="the authors' loss balance: plain KL, 3 free nats, task weight 0.5 on their scale",
     ),
+    "tad_authors_kl": Variant(
+        "tad", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
+        note="the authors' KL (plain, 3 free nats) with our task weight 1: tad_authors_loss without its lower task weight",
+    ),
 }
 
 
