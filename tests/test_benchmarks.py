@@ -222,3 +222,25 @@ def test_update_speed_times_updates_and_learn_end_to_end(tmp_path: Path) -> None
     (variant,) = results["variants"]
     assert variant["round_medians"][0] > 0 and variant["round_fps"][0] > 0 and variant["fps_ratio_vs_reference"] == 1.0
     assert "env steps/s over learn(20)" in out.with_suffix(".md").read_text()
+
+
+def test_update_profile_splits_an_update_into_products_and_the_rest(tmp_path: Path) -> None:
+    """The eager child profiles real updates: every part is timed, the products carry the counted FLOPs, and the
+    floor (products only) is the unprofiled median scaled by the products' share."""
+    from benchmarks import update_profile
+
+    out = tmp_path / "up.json"
+    root = str(Path(__file__).resolve().parents[1])  # this tree as its own reference checkout
+    argv = ["--no-compiled", "--rounds", "1", "--fill", "60", "--warmup", "1", "--updates", "1", "--profiled", "1",
+            "--reference", root, "--out", str(out)]  # fmt: skip
+    results = update_profile.main(argv)
+    child = results["rounds"][0]["eager"]
+    parts = child["profiled_s_per_update"]
+    assert parts["gemm"] > 0 and parts["other"] > 0 and parts["compiled_kernels"] == 0.0  # nothing compiled eagerly
+    assert results["flops_per_update"] > 1e9  # the class defaults: ~5.7 GFLOP of products per update
+    share = parts["gemm"] / sum(parts.values())
+    row = next(line for line in out.with_suffix(".md").read_text().splitlines() if line.startswith("| eager |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3] == f"{share:.0%}" and cells[5] == f"{child['median_s'] * share:.3f}"
+    ref_s = results["rounds"][0]["reference"]["median_s"]
+    assert cells[7] == f"{ref_s / child['median_s']:.2f}x / {ref_s / (child['median_s'] * share):.2f}x"
