@@ -98,6 +98,25 @@ def test_failed_job_is_reported_not_fatal(tmp_path):
     assert "| SAC | n/a | n/a | 0 | 0 |" in (tmp_path / "results.md").read_text()
 
 
+def test_report_only_tables_the_finished_and_shows_the_unfinished_without_running(tmp_path):
+    """Beside a grid still running: finished seeds make the table, an unfinished seed shows its latest evaluation,
+    a seed not started says so, and nothing is trained."""
+    kw = dict(hyperparams={"sac": TINY["sac"]}, eval_freq=20, eval_episodes=1, final_episodes=1, env_kwargs=EPISODE)
+    grid.run_grid(["sac"], [0], ENV_ID, 20, tmp_path, max_workers=1, log=lambda _: None, **kw)
+    (running := tmp_path / "jobs" / "sac_s1").mkdir(parents=True)
+    points = [{"timesteps": t, "train": -float(t), "test": -2.0 * t} for t in (0, 20)]
+    (running / "curve.jsonl").write_text("".join(json.dumps(p) + "\n" for p in points))
+    summary = grid.run_grid(["sac"], [0, 1, 2], ENV_ID, 40, tmp_path, max_workers=1, log=lambda _: None,
+                            report_only=True, figures=False, **kw)
+    row = summary["algorithms"]["sac"]
+    assert row["seeds"] == [0] and row["failed_seeds"] == []
+    assert row["unfinished"] == [{"seed": 1, "timesteps": 20, "train": -20.0, "test": -40.0}, {"seed": 2}]
+    table = (tmp_path / "results.md").read_text()
+    assert "| SAC | 1 | 20 | -20.0 | -40.0 |" in table and "| SAC | 2 | not started | | |" in table
+    assert not (running / "result.json").exists() and not (tmp_path / "jobs" / "sac_s2").exists()  # nothing ran
+    assert _is_png(tmp_path / "learning_curves.png")  # seed 0's curve and seed 1's so far
+
+
 def test_markdown_table_layout_from_hand_made_numbers():
     results = []
     for seed, (train, test) in enumerate([(10.0, 4.0), (20.0, 8.0)]):

@@ -21,7 +21,9 @@ run resumes where it stopped. Layout of ``--out``::
     figures/speed_<algo>.png               speed vs time step per test task (speed distributions)
     figures/latents_<algo>.png             t-SNE of the recurrent state / world-model latent by task
 
-Rerunning the same command skips finished jobs (``result.json`` exists) and resumes the others.
+Rerunning the same command skips finished jobs (``result.json`` exists) and resumes the others; the same
+command with ``--report-only`` runs nothing and writes the outputs of what has finished so far (unfinished jobs:
+their latest evaluation and curves), beside a grid still running.
 Backends: ``local`` (a spawn ``ProcessPoolExecutor`` sized to the machine) and ``ray`` (``ray.init()``
 locally, or an existing cluster with ``--ray-address``; ``--out`` must then be on a shared filesystem).
 """
@@ -46,7 +48,7 @@ from typing import Any
 
 
 
-from sb3_tad.experiments.jobs import DEFAULT_GYM_PACKAGES, Job, _run_job_safely
+from sb3_tad.experiments.jobs import DEFAULT_GYM_PACKAGES, Job, _read_curve, _run_job_safely
 from sb3_tad.experiments.report import markdown_table, summarize, write_figures, write_outputs
 
 
@@ -197,6 +199,7 @@ def run_grid(
     hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
     log: Callable[[str], None] = print,
     figures: bool = True,
+    report_only: bool = False,
     **job_kwargs: Any,
 ) -> dict[str, Any]:
     """Run the grid (skipping finished jobs, resuming interrupted ones) and write the table, JSON and PNG.
@@ -213,6 +216,9 @@ def run_grid(
     :param hyperparams: overrides per algorithm (``"*"``: all)
     :param log: where progress lines go
     :param figures: also draw :func:`write_figures` (speed vs time, latent embedding) from seed 0's models
+    :param report_only: run nothing: write the outputs from what the jobs have written so far (a grid still
+        running elsewhere, or stopped): finished jobs make the table, unfinished ones their latest evaluation and
+        their curves so far
     :param job_kwargs: other :class:`Job` fields (``eval_freq``, ``eval_episodes``, ``env_kwargs``...)
     :return: the summary also written to ``results.json``
     """
@@ -227,14 +233,17 @@ def run_grid(
     jobs = make_jobs(algos, seeds, env_id, n_timesteps, out_dir, hyperparams, **job_kwargs)
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     todo = [job for job in jobs if not job.result_path.is_file()]
-    log(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already finished) on {env_id}, {n_timesteps} steps each; "
-        f"backend={backend}" + (f", {workers} workers x {job_kwargs['threads']} threads" if backend == "local" else ""))
-    if todo:
+    if report_only:
+        log(f"{len(jobs)} jobs on {env_id}, {len(jobs) - len(todo)} finished; reporting without running")
+    else:
+        log(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already finished) on {env_id}, {n_timesteps} steps each; "
+            f"backend={backend}" + (f", {workers} workers x {job_kwargs['threads']} threads" if backend == "local" else ""))
+    if todo and not report_only:
         if backend == "local":
             _run_local(todo, workers, status_every, log)
         else:
             _run_ray(todo, ray_address, status_every, log)
-    results = [json.loads(job.result_path.read_text()) if job.result_path.is_file() else _failed(job) for job in jobs]
+    results = [_outcome(job, report_only) for job in jobs]
     summary = summarize(results, algos, env_id, n_timesteps)
     write_outputs(summary, results, Path(out_dir))
     log(f"wrote {Path(out_dir) / 'results.md'}, results.json, learning_curves.png")
@@ -242,6 +251,15 @@ def run_grid(
         for path in write_figures(results, Path(out_dir), job_kwargs.get("env_kwargs")):
             log(f"wrote {path}")
     return summary
+
+
+def _outcome(job: Job, report_only: bool) -> dict[str, Any]:
+    """A job's ``result.json``; else its error, or (``report_only``, no error) its curve so far, marked unfinished."""
+    if job.result_path.is_file():
+        return json.loads(job.result_path.read_text())
+    if report_only and not (job.dir / "error.txt").is_file():
+        return {"job": asdict(job), "unfinished": True, "curve": _read_curve(job.dir / "curve.jsonl")}
+    return _failed(job)
 
 
 def _failed(job: Job) -> dict[str, Any]:
@@ -293,6 +311,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--no-replay-checkpoint", action="store_true", help="do not checkpoint replay buffers")
     parser.add_argument("--no-figures", action="store_true", help="skip the speed / latent figures")
+    parser.add_argument(
+        "--report-only", action="store_true",
+        help="run nothing: write results.md / .json / learning_curves.png from what the jobs have written so far",
+    )  # fmt: skip
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     env_kwargs = _parse_overrides(args.env_kwargs).get("*", {})
     if args.threads is not None and args.threads < 1:
@@ -304,6 +326,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         args.algos, args.seeds, args.env, args.n_timesteps, args.out,
         backend=args.backend, max_workers=args.max_workers, ray_address=args.ray_address,
         status_every=args.status_every, hyperparams=_parse_overrides(args.hyperparams), figures=not args.no_figures,
+        report_only=args.report_only,
         eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, final_episodes=args.final_episodes,
         few_shot_episodes=args.few_shot, env_kwargs=env_kwargs, gym_packages=tuple(args.gym_packages), device=args.device,
         checkpoint_replay_buffer=not args.no_replay_checkpoint, **thread_kwargs,

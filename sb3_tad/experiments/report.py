@@ -22,9 +22,16 @@ def summarize(results: Sequence[Mapping[str, Any]], algos: Sequence[str], env_id
     rows = {}
     for algo in algos:
         runs = [r for r in results if r["job"]["algo"] == algo]
-        ok = [r for r in runs if "error" not in r]
+        ok = [r for r in runs if "error" not in r and not r.get("unfinished")]
         row: dict[str, Any] = {"label": LABELS.get(algo, algo), "seeds": [r["job"]["seed"] for r in ok],
                                "failed_seeds": [r["job"]["seed"] for r in runs if "error" in r]}
+        # a grid reported while it runs: each unfinished seed's latest evaluation (None before its first)
+        unfinished = [r for r in runs if r.get("unfinished")]
+        if unfinished:
+            row["unfinished"] = [
+                {"seed": r["job"]["seed"], **({k: r["curve"][-1][k] for k in ("timesteps", "train", "test")} if r["curve"] else {})}
+                for r in unfinished
+            ]
         for split in ("train", "test"):
             values = [r["final"][split]["mean"] for r in ok]
             row[split] = {"mean": float(np.mean(values)) if values else None,
@@ -64,6 +71,15 @@ def markdown_table(summary: Mapping[str, Any]) -> str:
     for r in rows.values():
         out.append(f"| {r['label']} | {_cell(r['train'])} | {_cell(r['test'])} | {len(r['seeds'])} | "
                    f"{', '.join(map(str, r['failed_seeds'])) or '-'} |")
+    running = [(r["label"], u) for r in rows.values() for u in r.get("unfinished", ())]
+    if running:
+        out += ["", "Unfinished jobs, their latest evaluation (1 episode per task along training; not final numbers):", "",
+                "| algorithm | seed | env steps | train | test |", "|---|---|---|---|---|"]
+        for label, u in running:
+            if "timesteps" in u:
+                out.append(f"| {label} | {u['seed']} | {u['timesteps']} | {u['train']:.1f} | {u['test']:.1f} |")
+            else:
+                out.append(f"| {label} | {u['seed']} | not started | | |")
     few = {a: r for a, r in rows.items() if "test_few_shot" in r}
     if few:
         out += ["", "Few-shot (episodes 2, 3... in the same task, state carried over), mean over seeds:", "",
