@@ -132,6 +132,10 @@ VARIANTS: dict[str, Variant] = {
         "tad", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
         note="the authors' KL (plain, 3 free nats) with our task weight 1: tad_authors_loss without its lower task weight",
     ),
+    "dreamer_authors_kl": Variant(
+        "dreamer", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
+        note="Dreamer with the authors' KL (plain, 3 free nats): the world-model loss is shared, so a KL default moves both",
+    ),
 }
 
 
