@@ -1,8 +1,8 @@
 """The main job: the shipped agents' table, then list the suite, train TAD on one distribution, evaluate it per task.
 
 ``python -m sb3_tad.experiments.demo`` first evaluates the trained agents that ship in ``trained/`` on their
-distribution (``--shipped-env``, zero-shot, deterministic) and prints their table beside the paper's numbers: these
-are 50k-step agents of the learning ladder, not the paper's budget (``--no-shipped`` skips it). It then prints every
+distribution (``--shipped-env``, zero-shot, deterministic) and prints their table beside the paper's numbers: short
+CPU runs (each agent's env steps are in the table), not the paper's budget (``--no-shipped`` skips it). It then prints every
 registered id, trains TAD-CE on ``--env-id``'s train tasks
 for ``--steps`` env steps, saves the model, then prints the per-task table on the train split and
 on the unseen test split. The default budget is a few minutes of CPU: a smoke run that shows every
