@@ -130,7 +130,16 @@ VARIANTS: dict[str, Variant] = {
     ),
     "tad_authors_kl": Variant(
         "tad", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
-        note="the authors' KL (plain, 3 free nats) with our task weight 1: tad_authors_loss without its lower task weight",
+        note="the authors' KL (plain, 3 free nats) with our task weight 1 (the class default since it won the ladder)",
+    ),
+    # the KL of before the default moved to the authors' (checkpoints and runs of earlier commits)
+    "tad_balanced_kl": Variant(
+        "tad", {"world_model_kwargs": {"kl_form": "balanced", "free_nats": 1.0, "kl_scale": 1.0}},
+        note="DreamerV3's balanced KL (0.8 to the prior), 1 free nat on the posterior side, unit weight",
+    ),
+    "dreamer_balanced_kl": Variant(
+        "dreamer", {"world_model_kwargs": {"kl_form": "balanced", "free_nats": 1.0, "kl_scale": 1.0}},
+        note="Dreamer with the balanced KL of before",
     ),
     "dreamer_authors_kl": Variant(
         "dreamer", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},

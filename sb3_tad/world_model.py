@@ -67,22 +67,24 @@ KL_FORMS = ("balanced", "plain")
 class WorldModelLossConfig:
     """The world-model loss's settings (``world_model_kwargs`` of :class:`sb3_tad.TAD`; see :meth:`WorldModel.loss`).
 
-    :param free_nats: floor, per step, of the KL term that regularises the posterior (the prior's term is not
-        floored)
+    :param free_nats: floor, per step, of the KL: with ``kl_form="plain"`` of the whole KL (no gradient below it),
+        with ``"balanced"`` of the term that regularises the posterior only (the prior's term is not floored)
     :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing, ``kl_form="balanced"``)
     :param kl_scale: KL weight
-    :param kl_form: ``"balanced"`` (above) or ``"plain"``: ``max(KL, free_nats)`` into prior and posterior alike,
-        dreamer-pytorch's and the authors' form (they use 3 free nats, unit reconstruction and reward weights and a
-        task weight of 0.1-0.5: with this loss's 0.5-weighted reconstruction and reward terms, ``kl_scale=0.5`` and
-        half their task weight give the same balance)
+    :param kl_form: ``"plain"``: ``max(KL, free_nats)`` into prior and posterior alike, dreamer-pytorch's and the
+        authors' form (they use 3 free nats, unit reconstruction and reward weights and a task weight of 0.1-0.5: with
+        this loss's 0.5-weighted reconstruction and reward terms, ``kl_scale=0.5`` gives their KL balance), or
+        ``"balanced"`` (DreamerV2/V3, above). The defaults (plain, 3 free nats, ``kl_scale=0.5``) were chosen on the
+        learning ladder over the balanced form with 1 free nat and unit scale (the README's table of defaults);
+        checkpoints keep the settings they were saved with
     :param reward_scale: weight of the reward head's term
     :param continue_scale: weight of the continue head's term
     """
 
-    free_nats: float = 1.0
+    free_nats: float = 3.0
     kl_balance: float = 0.8
-    kl_scale: float = 1.0
-    kl_form: str = "balanced"
+    kl_scale: float = 0.5
+    kl_form: str = "plain"
     reward_scale: float = 1.0
     continue_scale: float = 1.0
 
@@ -317,7 +319,7 @@ class WorldModel(nn.Module):
         is_terminal: th.Tensor,
         config: WorldModelLossConfig | Mapping[str, Any] | None = None,
     ) -> WorldModelLosses:
-        """Reconstruction + reward + continue + balanced KL with free nats (the task term is added by the caller).
+        """Reconstruction + reward + continue + KL with free nats (the task term is added by the caller).
 
         ``kl_form="balanced"`` (DreamerV2/V3): ``kl_balance`` of the KL trains the prior towards the (stopped)
         posterior, the rest regularises the posterior and is clipped below at ``free_nats`` per step.

@@ -167,7 +167,7 @@ def test_kl_forms_hand_computed():
     kl = gaussian_kl(st.post_mean, st.post_std, st.prior_mean, st.prior_std)
     th.testing.assert_close(out.terms["kl"], kl.clamp(min=0.5).mean())
     th.manual_seed(1)
-    bal = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), config=dict(free_nats=0.5, kl_balance=0.8))
+    bal = wm.loss(obs, actions, rewards, is_first, th.zeros(B, T), config=dict(free_nats=0.5, kl_balance=0.8, kl_form="balanced"))
     kl_b = gaussian_kl(bal.states.post_mean, bal.states.post_std, bal.states.prior_mean, bal.states.prior_std)
     th.testing.assert_close(bal.terms["kl"], 0.8 * kl_b.mean() + 0.2 * kl_b.clamp(min=0.5).mean())
     # plain: far above the KL, no gradient reaches the prior; balanced: the prior's share still trains it
