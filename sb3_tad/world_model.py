@@ -367,9 +367,9 @@ class WorldModel(nn.Module):
         qm, qs = states.prior_mean, states.prior_std
         kl_prior = gaussian_kl(pm.detach(), ps.detach(), qm, qs)  # trains the prior
         kl_post = gaussian_kl(pm, ps, qm.detach(), qs.detach())  # regularises the posterior
-        # Free nats only on the posterior's regulariser: clamping the prior's term too would stop training the
-        # prior whenever the posterior holds under `free_nats` of information (small state vectors), leaving
-        # imagination to sample an untrained prior.
+        # "balanced" floors only the posterior's regulariser, so the prior keeps training while the posterior holds
+        # under `free_nats` of information; "plain" (the default, dreamer-pytorch's) floors both, which the
+        # ladder preferred (the README's table of defaults).
         if cfg.kl_form == "plain":
             kl_loss = gaussian_kl(pm, ps, qm, qs).clamp(min=cfg.free_nats).mean()
         else:  # "balanced" (the config admits no other)
