@@ -10,8 +10,9 @@ Two layouts changed since the first checkpoints:
   ``None`` (:func:`upgrade_attributes`, run on the attributes SB3's ``load`` restored).
 
 Checkpoints now save every loss and behaviour setting resolved, so later changes of a default need nothing here.
-Those saved before hold only the settings their user named: :data:`LEGACY_BEHAVIOR_DEFAULTS` fills the others with
-the defaults they trained with where those have changed since (the fixed entropy weight of before the learned one).
+Those saved before hold only the settings their user named: :data:`LEGACY_BEHAVIOR_DEFAULTS` and
+:data:`LEGACY_WORLD_MODEL_DEFAULTS` fill the others with the defaults they trained with where those have changed
+since (the fixed entropy weight of before the learned one, the balanced KL of before the plain one).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import torch as th
 from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_tad.behavior import BehaviorConfig
+from sb3_tad.world_model import WorldModelLossConfig
 
 # old flat attribute -> (group attribute, key in the group)
 LEGACY_SETTINGS: dict[str, tuple[str, str]] = {
@@ -70,6 +72,11 @@ def upgrade_attributes(attrs: dict[str, Any], action_dim: int) -> bool:
 LEGACY_BEHAVIOR_DEFAULTS: dict[str, Any] = {"actor_entropy": 3e-4, "entropy_lr": None}
 BEHAVIOR_FIELDS = tuple(f.name for f in dataclasses.fields(BehaviorConfig))
 
+#: World-model loss defaults that changed after checkpoints began to save every setting: the balanced KL with one
+#: free nat at unit weight, what a checkpoint saved before trained with where its ``world_model_kwargs`` does not say.
+LEGACY_WORLD_MODEL_DEFAULTS: dict[str, Any] = {"free_nats": 1.0, "kl_balance": 0.8, "kl_scale": 1.0, "kl_form": "balanced"}
+WORLD_MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(WorldModelLossConfig))
+
 # TADPolicy constructor arguments that became behavior_kwargs keys
 _LEGACY_POLICY_ARGS = ("actor_lr", "critic_lr", "actor_entropy", "target_entropy", "entropy_lr")
 
@@ -108,6 +115,9 @@ class LegacyCheckpointMixin:
         behavior = self.__dict__.get("behavior_kwargs") or {}
         if not isinstance(behavior, BehaviorConfig) and set(BEHAVIOR_FIELDS) - set(behavior):
             self.behavior_kwargs = {**LEGACY_BEHAVIOR_DEFAULTS, **behavior}  # type: ignore[attr-defined]
+        loss = self.__dict__.get("world_model_kwargs") or {}
+        if not isinstance(loss, WorldModelLossConfig) and set(WORLD_MODEL_FIELDS) - set(loss):
+            self.world_model_kwargs = {**LEGACY_WORLD_MODEL_DEFAULTS, **loss}  # type: ignore[attr-defined]
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
         """SB3's ``set_parameters``; also accepts the parameter names of checkpoints from before ``policy.behavior``."""

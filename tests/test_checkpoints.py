@@ -201,6 +201,28 @@ def test_a_checkpoint_saved_with_partial_behaviour_settings_keeps_the_entropy_ru
     assert loaded.policy.behavior.log_entropy_coef is None
 
 
+def test_a_checkpoint_saved_with_partial_loss_settings_keeps_the_kl_it_trained_with(tmp_path):
+    """The KL default has changed since checkpoints held only the settings their user named (plain, 3 free nats at
+    half weight, from the balanced KL with 1 free nat): what such a checkpoint does not name is the KL of then."""
+    import zipfile
+
+    assert TAD("MultiInputPolicy", ToySpeedEnv(), **TINY).policy.world_model.loss_config.kl_form == "plain"
+    m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
+    m.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as src:
+        members = {name: src.read(name) for name in src.namelist()}
+    data = save_util.json_to_data(members["data"].decode())
+    data["world_model_kwargs"] = {"reward_scale": 2.0}  # a user's one named setting
+    members["data"] = save_util.data_to_json(data).encode()
+    with zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for name, raw in members.items():
+            dst.writestr(name, raw)
+    loss = TAD.load(tmp_path / "old.zip", env=ToySpeedEnv()).policy.world_model.loss_config
+    assert (loss.kl_form, loss.free_nats, loss.kl_scale, loss.kl_balance, loss.reward_scale) == ("balanced", 1.0, 1.0, 0.8, 2.0)
+    # a checkpoint of today saves every setting: it keeps the plain KL
+    assert TAD.load(tmp_path / "new.zip", env=ToySpeedEnv()).policy.world_model.loss_config.kl_form == "plain"
+
+
 def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):
     """A zip whose ``data`` holds the flat settings of before the grouped kwargs (``free_nats``, ``actor_lr``,
     ``imagination_batch``, ``task_loss_weight``, ``reward_target``, ``exploration_noise``, ``reward_input="none"``)
