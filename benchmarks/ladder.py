@@ -73,6 +73,10 @@ class Variant:
 # dreamer-pytorch's Gaussian collection noise, as SB3 action noise (rl_zoo3 builds a NormalActionNoise from these)
 _NOISE_03: Mapping[str, Any] = {"noise_type": "normal", "noise_std": 0.3}
 
+# the two KLs the ladder compared: dreamer-pytorch's / the authors' (the class default from f32e006) and DreamerV3's
+_AUTHORS_KL: Mapping[str, Any] = {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}
+_BALANCED_KL: Mapping[str, Any] = {"kl_form": "balanced", "free_nats": 1.0, "kl_scale": 1.0}
+
 VARIANTS: dict[str, Variant] = {
     "sac": Variant("sac", note="SB3 SAC, the zoo's settings"),
     "dreamer": Variant("dreamer", note="no reward input, no task term"),
@@ -124,25 +128,24 @@ VARIANTS: dict[str, Variant] = {
         note="TAD-SC, the authors' form: contrast per time step, one positive per anchor",
     ),
     "tad_authors_loss": Variant(
-        "tad",
-        {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}, "task_loss_kwargs": {"weight": 0.25}},
+        "tad", {"world_model_kwargs": dict(_AUTHORS_KL), "task_loss_kwargs": {"weight": 0.25}},
         note="the authors' loss balance: plain KL, 3 free nats, task weight 0.5 on their scale",
     ),
     "tad_authors_kl": Variant(
-        "tad", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
+        "tad", {"world_model_kwargs": dict(_AUTHORS_KL)},
         note="the authors' KL (plain, 3 free nats) with our task weight 1 (the class default since it won the ladder)",
     ),
     # the KL of before the default moved to the authors' (checkpoints and runs of earlier commits)
     "tad_balanced_kl": Variant(
-        "tad", {"world_model_kwargs": {"kl_form": "balanced", "free_nats": 1.0, "kl_scale": 1.0}},
+        "tad", {"world_model_kwargs": dict(_BALANCED_KL)},
         note="DreamerV3's balanced KL (0.8 to the prior), 1 free nat on the posterior side, unit weight",
     ),
     "dreamer_balanced_kl": Variant(
-        "dreamer", {"world_model_kwargs": {"kl_form": "balanced", "free_nats": 1.0, "kl_scale": 1.0}},
+        "dreamer", {"world_model_kwargs": dict(_BALANCED_KL)},
         note="Dreamer with the balanced KL of before",
     ),
     "dreamer_authors_kl": Variant(
-        "dreamer", {"world_model_kwargs": {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}},
+        "dreamer", {"world_model_kwargs": dict(_AUTHORS_KL)},
         note="Dreamer with the authors' KL (plain, 3 free nats): the world-model loss is shared, so a KL default moves both",
     ),
 }
