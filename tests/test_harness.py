@@ -83,6 +83,9 @@ def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
     second = jobs.run_job(longer)
     assert second["resumed_from"] == 40 and second["timesteps"] == 80
     assert [p["timesteps"] for p in second["curve"]] == [0, 20, 40, 60, 80]
+    # The clock goes on from the checkpoint's seconds: curve times keep rising and train_seconds counts both runs.
+    times = [p["wall_time"] for p in second["curve"]]
+    assert times == sorted(times) and second["train_seconds"] > checkpoint["wall_seconds"] >= first["curve"][-2]["wall_time"]
     assert len([p for p in (job.dir).iterdir() if p.name.startswith("ckpt_")]) == 1  # older checkpoints removed
     # The final model is saved in rl_zoo3's layout, so the figures (and enjoy) load it with its wrapper.
     written = report.write_figures([second], tmp_path, EPISODE)

@@ -110,9 +110,14 @@ class TaskCurveCallback(BaseCallback):
     :param eval_kwargs: ``wrapper_class`` (and the like) for :func:`evaluate_task_distribution`
     :param save_replay_buffer: checkpoint the replay buffer too (off-policy algorithms)
     :param progress_every: env steps between writes of ``progress.json`` (default: 1% of the budget)
+    :param elapsed: seconds the job had run at the checkpoint it resumes from (``checkpoint.json``'s
+        ``wall_seconds``), so that ``wall_time`` and :attr:`elapsed_s` count the whole run
     """
 
-    def __init__(self, job: Job, eval_kwargs: Mapping[str, Any], save_replay_buffer: bool, progress_every: int | None = None):
+    def __init__(
+        self, job: Job, eval_kwargs: Mapping[str, Any], save_replay_buffer: bool, progress_every: int | None = None,
+        elapsed: float = 0.0,
+    ):
         super().__init__(verbose=0)
         self.job = job
         self.eval_kwargs = dict(eval_kwargs)
@@ -121,7 +126,9 @@ class TaskCurveCallback(BaseCallback):
         self.curve_path = job.dir / "curve.jsonl"
         self._next_eval = 0
         self._next_progress = 0
-        self._t0 = time.time()
+        # A resumed job's clock starts at the seconds its checkpoint had run, so curve times and train_seconds
+        # count the whole run (what a stopped process did after its last checkpoint is redone, not counted).
+        self._t0 = time.time() - elapsed
         self._eval_envs: dict[tuple[str, int], Any] = {}
 
     def _init_callback(self) -> None:
@@ -198,13 +205,18 @@ class TaskCurveCallback(BaseCallback):
 
     def record_point(self, results: Mapping[str, Any], n_episodes: int) -> None:
         """Append an evaluation (:meth:`evaluate`'s dicts, ``n_episodes`` trials per task) to the curve."""
-        point = {"timesteps": int(self.model.num_timesteps), "wall_time": time.time() - self._t0, "episodes": n_episodes}
+        point = {"timesteps": int(self.model.num_timesteps), "wall_time": self.elapsed_s, "episodes": n_episodes}
         for split, r in results.items():
             point[split] = r["mean"]
             point[f"{split}_std"] = r["std"]
             point[f"{split}_tasks"] = [t["mean"] for t in r["tasks"]]
         with open(self.curve_path, "a") as f:
             f.write(json.dumps(point) + "\n")
+
+    @property
+    def elapsed_s(self) -> float:
+        """Seconds of this job so far, over every process that ran it (up to each one's last checkpoint)."""
+        return time.time() - self._t0
 
     def checkpoint(self) -> None:
         """Write a complete checkpoint folder, then point ``checkpoint.json`` at it (atomic), then drop the old one."""
@@ -226,7 +238,8 @@ class TaskCurveCallback(BaseCallback):
         pointer = self.job.dir / "checkpoint.json"
         previous = json.loads(pointer.read_text())["folder"] if pointer.is_file() else None
         n_points = len(_read_curve(self.curve_path))
-        atomic_write_json(pointer, {"folder": name, "timesteps": int(self.model.num_timesteps), "curve_points": n_points})
+        atomic_write_json(pointer, {"folder": name, "timesteps": int(self.model.num_timesteps), "curve_points": n_points,
+                                    "wall_seconds": self.elapsed_s})
         if previous and previous != name:
             shutil.rmtree(self.job.dir / previous, ignore_errors=True)
 
@@ -294,10 +307,12 @@ def _run_job(job: Job) -> dict[str, Any]:
     pointer = job.dir / "checkpoint.json"
     trained_agent = ""
     resumed_from = 0
+    elapsed = 0.0
     curve_path = job.dir / "curve.jsonl"
     if pointer.is_file():
         ckpt = json.loads(pointer.read_text())
         resumed_from = int(ckpt["timesteps"])
+        elapsed = float(ckpt.get("wall_seconds", 0.0))  # checkpoints before it was recorded: this process only
         trained_agent = str(job.dir / ckpt["folder"] / "model.zip")
         # Evaluations after the checkpoint are redone: keep the curve in step with the model.
         points = _read_curve(curve_path)[: int(ckpt["curve_points"])]
@@ -333,9 +348,10 @@ def _run_job(job: Job) -> dict[str, Any]:
     hyperparams.update(job.hyperparams)
     eval_kwargs = {"wrapper_class": get_wrapper_class(hyperparams)}
     is_off_policy = issubclass(algorithm_class(job.algo), OffPolicyAlgorithm)
-    callback = TaskCurveCallback(job, eval_kwargs, save_replay_buffer=is_off_policy and job.checkpoint_replay_buffer)
+    callback = TaskCurveCallback(
+        job, eval_kwargs, save_replay_buffer=is_off_policy and job.checkpoint_replay_buffer, elapsed=elapsed
+    )
     remaining = job.n_timesteps - model.num_timesteps
-    t0 = time.time()
     if remaining > 0:
         model.learn(remaining, callback=[*manager.callbacks, callback], reset_num_timesteps=not trained_agent)
     else:
@@ -354,7 +370,7 @@ def _run_job(job: Job) -> dict[str, Any]:
         "job": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(job).items()},
         "timesteps": int(model.num_timesteps),
         "resumed_from": resumed_from,
-        "train_seconds": time.time() - t0,
+        "train_seconds": callback.elapsed_s,  # the whole run, resumes included (see TaskCurveCallback)
         "final": final,
         "curve": _read_curve(curve_path),
         "model_path": str(Path(manager.save_path) / f"{job.env_id}.zip"),
