@@ -37,6 +37,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from benchmarks.update_speed import git_commit
+
 CHILD = r"""
 import json, os, statistics, time, warnings
 import torch as th
@@ -195,8 +197,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     ref_path = str(Path(args.reference).resolve()) if args.reference else None
     if ref_path is not None:
         children.insert(0, "reference")
-        commit = subprocess.run(["git", "-C", ref_path, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-        results["reference_commit"] = commit.stdout.strip() or ref_path
+        results["reference_commit"] = git_commit(ref_path) or ref_path
     rounds = []
     for k in range(args.rounds):
         order = children[k % len(children) :] + children[: k % len(children)]
