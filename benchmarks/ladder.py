@@ -17,7 +17,8 @@ R3          TadHalfCheetahFwdBack-v0                50k         task visible onl
 R4 (task inference in isolation) is the toy distribution of ``tests/test_tad_learning.py`` (``ToySpeedEnv``: the
 goal's sign and size show only in the reward), 1500 env steps with that test's preset, zero-shot on its test goals:
 ``--rungs R4`` runs TAD-CE, Dreamer w/ r and Dreamer in this process (about a minute each) and appends one JSON line
-per (learner, seed) to ``<out>/R4/results.jsonl``.
+per (learner, seed) to ``<out>/R4/results.jsonl``; ``--rungs R4 --variants ...`` runs the named model-based variants
+instead, their overrides laid over the test's preset (to dissect what a default change does to task inference).
 
 Usage (one torch thread per job; the run folder belongs outside the work tree)::
 
@@ -197,24 +198,47 @@ def run(
 R4_LEARNERS = ("tad", "dreamer_r", "dreamer")
 
 
-def run_r4(seeds: Sequence[int], out: Path, steps: int = 1500) -> None:
-    """The toy rung: each learner and seed once (lines already in ``results.jsonl`` are skipped)."""
+def r4_kwargs(name: str) -> dict[str, Any]:
+    """A variant's constructor arguments on R4: its overrides laid over the toy test's preset.
+
+    Nested settings (``behavior_kwargs``, ``policy_kwargs``...) are merged key by key, so a variant that changes the
+    KL keeps the preset's small network. Zoo-only settings (collection noise) have no meaning here and are refused.
+    """
+    from tests.test_tad_learning import LEARN
+
+    variant = VARIANTS[name]
+    if variant.algo == "sac" or any(k.startswith("noise_") for k in variant.params):
+        raise ValueError(f"R4 runs the model-based learners' own settings; variant {name!r} needs the zoo ({dict(variant.params)})")
+    kwargs: dict[str, Any] = {k: dict(v) if isinstance(v, Mapping) else v for k, v in LEARN.items()}
+    overrides = dict(variant.params)
+    if variant.policy_kwargs:  # the zoo's string form, e.g. "reward_target='next'"
+        overrides["policy_kwargs"] = eval(f"dict({variant.policy_kwargs})", {})  # noqa: S307 (our own table)
+    for key, value in overrides.items():
+        kwargs[key] = {**kwargs.get(key, {}), **value} if isinstance(value, Mapping) else value
+    return kwargs
+
+
+def run_r4(seeds: Sequence[int], out: Path, steps: int = 1500, variants: Sequence[str] = R4_LEARNERS) -> None:
+    """The toy rung: each variant and seed once (lines already in ``results.jsonl`` are skipped)."""
     import torch as th
 
     from sb3_tad import TAD, Dreamer, DreamerWithReward
-    from tests.test_tad_learning import LEARN, _zero_shot_return
+    from tests.test_tad_learning import _zero_shot_return
     from tests.toy_envs import ToySpeedEnv
 
     th.set_num_threads(1)
+    classes = {"tad": TAD, "tad_sc": TAD, "dreamer_r": DreamerWithReward, "dreamer": Dreamer}
+    settings = {name: r4_kwargs(name) for name in variants}  # refuse a bad variant before any run
     path = out / "R4" / "results.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
     done = {(r["variant"], r["seed"]) for r in map(json.loads, path.read_text().splitlines())} if path.exists() else set()
-    classes = {"tad": TAD, "dreamer_r": DreamerWithReward, "dreamer": Dreamer}
     for seed in seeds:
-        for name in R4_LEARNERS:
+        for name in variants:
             if (name, seed) in done:
                 continue
-            model = classes[name]("MultiInputPolicy", ToySpeedEnv(), seed=seed, **LEARN).learn(steps)
+            algo = VARIANTS[name].algo
+            extra = {"task_loss": "sc"} if algo == "tad_sc" else {}
+            model = classes[algo]("MultiInputPolicy", ToySpeedEnv(), seed=seed, **extra, **settings[name]).learn(steps)
             row = {"variant": name, "seed": seed, "steps": steps, "test_return": _zero_shot_return(model)}
             with path.open("a") as f:
                 f.write(json.dumps(row) + "\n")
@@ -282,7 +306,10 @@ def write_table(out: Path, copy_to: Path | None = None) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--rungs", nargs="+", default=list(RUNGS), choices=[*RUNGS, "R4"])
-    parser.add_argument("--variants", nargs="+", default=["sac", "dreamer", "tad"], choices=list(VARIANTS))
+    parser.add_argument(
+        "--variants", nargs="+", default=None, choices=list(VARIANTS),
+        help="default: sac dreamer tad (R4: tad dreamer_r dreamer)",
+    )  # fmt: skip
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--out", required=True, type=Path, help="run folder (rerun the same command to resume)")
     parser.add_argument("--max-workers", type=int, default=2)
@@ -294,10 +321,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if not args.table_only:
         if "R4" in args.rungs:
-            run_r4(args.seeds, args.out, args.n_timesteps or 1500)
+            run_r4(args.seeds, args.out, args.n_timesteps or 1500, args.variants or R4_LEARNERS)
         rungs = [r for r in args.rungs if r != "R4"]
         if rungs:
-            run(rungs, args.variants, args.seeds, args.out, args.max_workers, args.eval_episodes, args.final_episodes, args.n_timesteps)
+            variants = args.variants or ["sac", "dreamer", "tad"]
+            run(rungs, variants, args.seeds, args.out, args.max_workers, args.eval_episodes, args.final_episodes, args.n_timesteps)
     summary = write_table(args.out, args.copy_to)
     print(markdown(summary))
 

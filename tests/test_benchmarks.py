@@ -202,6 +202,37 @@ def test_ladder_r4_rows_and_table(tmp_path: Path) -> None:
     assert "| R4 | tad |" in (tmp_path / "ladder.md").read_text()
 
 
+def test_ladder_r4_variants_lay_their_overrides_over_the_toy_preset(tmp_path: Path, monkeypatch) -> None:
+    """An R4 variant keeps the toy preset's small network and changes only what the variant names."""
+    import sb3_tad
+    from benchmarks import ladder
+    from tests.test_tad_learning import LEARN
+
+    kl = ladder.r4_kwargs("tad_balanced_kl")
+    assert kl["world_model_kwargs"] == dict(ladder._BALANCED_KL) and kl["policy_kwargs"] == LEARN["policy_kwargs"]
+    nxt = ladder.r4_kwargs("tad_next")
+    assert nxt["reward_input"] == "gru" and nxt["policy_kwargs"] == {**LEARN["policy_kwargs"], "reward_target": "next"}
+    entropy = ladder.r4_kwargs("tad_fixed_entropy")["behavior_kwargs"]
+    assert entropy == {**LEARN["behavior_kwargs"], "actor_entropy": 3e-4, "entropy_lr": None}
+    assert "actor_entropy" not in LEARN["behavior_kwargs"]  # the preset itself is left alone
+    for name in ("tad_noise", "sac"):
+        with pytest.raises(ValueError, match=name):
+            ladder.r4_kwargs(name)
+
+    built = []
+
+    class Recording(sb3_tad.TAD):
+        def __init__(self, *args, **kwargs):
+            built.append(kwargs)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(sb3_tad, "TAD", Recording)
+    ladder.run_r4([0], tmp_path, steps=30, variants=["tad_gru"])
+    assert built[0]["reward_input"] == "gru" and built[0]["policy_kwargs"] == LEARN["policy_kwargs"]
+    rows = [json.loads(line) for line in (tmp_path / "R4" / "results.jsonl").read_text().splitlines()]
+    assert [(r["variant"], r["seed"]) for r in rows] == [("tad_gru", 0)]
+
+
 def test_reference_update_names_a_missing_checkout(tmp_path: Path) -> None:
     """The dreamer-pytorch side-by-side benchmark says what it needs when the path is not a checkout."""
     from benchmarks import reference_update
