@@ -15,7 +15,8 @@ R3          TadHalfCheetahFwdBack-v0                50k         task visible onl
 ==========  ======================================  ==========  ====================================================
 
 R4 (task inference in isolation) is the toy distribution of ``tests/test_tad_learning.py`` (``ToySpeedEnv``: the
-goal's sign and size show only in the reward), 1500 env steps with that test's preset, zero-shot on its test goals:
+goal's sign and size show only in the reward), 1500 env steps with that test's preset (a small network and the
+balanced KL: the default's 3 free nats exceed the toy's whole task information), zero-shot on its test goals:
 ``--rungs R4`` runs TAD-CE, Dreamer w/ r and Dreamer in this process (about a minute each) and appends one JSON line
 per (learner, seed) to ``<out>/R4/results.jsonl``; ``--rungs R4 --variants ...`` runs the named model-based variants
 instead, their overrides laid over the test's preset (to dissect what a default change does to task inference).
@@ -283,7 +284,7 @@ def markdown(summary: Mapping[str, Any]) -> str:
         tasks = "; ".join("/".join(f"{x:.0f}" for x in t) for t in row["tasks"])
         setting = VARIANTS[row["variant"]].note if row["variant"] in VARIANTS else ""
         if row["rung"] == "R4":
-            setting = f"toy distribution, zero-shot test return; {setting}"
+            setting = f"toy distribution (the test's preset: small network, balanced KL), zero-shot test return; {setting}"
         minutes = f"{row['wall_s'] / row['n'] / 60:.0f}" if "wall_s" in row else ""
         lines.append(f"| {row['rung']} | {row['variant']} | {spread} | {row['n']} | {per_seed} | {tasks} | {minutes} | {setting} |")
     return "\n".join(lines) + "\n"

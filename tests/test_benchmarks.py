@@ -208,8 +208,8 @@ def test_ladder_r4_variants_lay_their_overrides_over_the_toy_preset(tmp_path: Pa
     from benchmarks import ladder
     from tests.test_tad_learning import LEARN
 
-    kl = ladder.r4_kwargs("tad_balanced_kl")
-    assert kl["world_model_kwargs"] == dict(ladder._BALANCED_KL) and kl["policy_kwargs"] == LEARN["policy_kwargs"]
+    kl = ladder.r4_kwargs("tad_authors_kl")  # the class default KL in place of the preset's
+    assert kl["world_model_kwargs"] == dict(ladder._AUTHORS_KL) and kl["policy_kwargs"] == LEARN["policy_kwargs"]
     nxt = ladder.r4_kwargs("tad_next")
     assert nxt["reward_input"] == "gru" and nxt["policy_kwargs"] == {**LEARN["policy_kwargs"], "reward_target": "next"}
     entropy = ladder.r4_kwargs("tad_fixed_entropy")["behavior_kwargs"]

@@ -16,7 +16,13 @@ from tests.toy_envs import ToySpeedEnv
 from sb3_tad import TAD, Dreamer
 from tad_envs.wrappers import RewardObservationWrapper
 
+# The toy's whole task information is a couple of nats: under the default KL's 3 free nats the per-step KL stays
+# below the floor all run, so the prior gets no gradient and imagination (which rolls the prior) loses the task the
+# posterior found. A KL that keeps training the prior (DreamerV3's balanced form, 1 free nat) fits a model this small.
+TOY_KL = dict(kl_form="balanced", free_nats=1.0, kl_scale=1.0)
+
 LEARN = dict(
+    world_model_kwargs=TOY_KL,
     learning_starts=400,
     batch_size=16,
     seq_len=20,
