@@ -188,6 +188,30 @@ def test_behavior_probe_measures_a_saved_model_and_fresh_updates(tmp_path: Path)
         assert th.equal(value, wm_before[key]), f"the probe changed the world model ({key})"
 
 
+def test_kl_floor_counts_the_steps_under_the_free_nats(tmp_path: Path, capsys) -> None:
+    """The share under the floor is all steps for a huge floor, none for a zero one; a folder without replay is named."""
+    from benchmarks import kl_floor
+
+    from sb3_tad import TAD
+    from tests.presets import TINY_TAD
+    from tests.toy_envs import ToySpeedEnv
+
+    rows = []
+    for free_nats in (1e3, 0.0):
+        model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, world_model_kwargs={"free_nats": free_nats}, **TINY_TAD)
+        model.learn(120)
+        folder = tmp_path / f"fn{free_nats}"
+        model.save(folder / "model")
+        model.save_replay_buffer(folder / "replay_buffer.pkl")
+        rows += kl_floor.main([str(folder), "--batches", "2", "--batch-size", "4"])
+    assert [r["below_floor"] for r in rows] == [1.0, 0.0]
+    assert [r["free_nats"] for r in rows] == [1e3, 0.0] and all(r["kl_mean"] > 0 and r["kl_form"] == "plain" for r in rows)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit):
+        kl_floor.main([str(tmp_path / "empty")])
+    assert "has no model.zip" in capsys.readouterr().err
+
+
 def test_ladder_r4_rows_and_table(tmp_path: Path) -> None:
     """R4 runs each learner once per seed, skips what is done, and lands in the ladder table."""
     from benchmarks import ladder

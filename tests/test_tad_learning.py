@@ -3,7 +3,7 @@
 ``test_tad_beats_dreamer_zero_shot`` is the issue's learning test: TAD-CE, which reads the previous reward and
 is trained to recognise the task, must beat Dreamer (no reward input, no task term) on the *test* goals, whose
 magnitudes it never saw. Dreamer cannot tell the directions apart, so its best expected return is about 0.
-It takes about 1-3 minutes of CPU for both models (more on a loaded machine), hence ``slow``.
+It trains four models (TAD-CE on three seeds, Dreamer on one): 4-6 minutes of CPU, hence ``slow``.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from tests.toy_envs import ToySpeedEnv
 from sb3_tad import TAD, Dreamer
 from tad_envs.wrappers import RewardObservationWrapper
 
-# The toy's whole task information is a couple of nats: under the default KL's 3 free nats the per-step KL stays
-# below the floor all run, so the prior gets no gradient and imagination (which rolls the prior) loses the task the
-# posterior found. A KL that keeps training the prior (DreamerV3's balanced form, 1 free nat) fits a model this small.
+# Under the default KL's 3 free nats this small model keeps 91% of its steps under the floor, where the plain KL
+# trains neither side, and its imagination (which rolls the prior) does not find the task; DreamerV3's balanced form
+# (1 free nat) trains the prior on every step (benchmarks/results/ladder/README.md, R4).
 TOY_KL = dict(kl_form="balanced", free_nats=1.0, kl_scale=1.0)
 
 LEARN = dict(
@@ -77,11 +77,16 @@ def test_world_model_losses_go_down():
 
 @pytest.mark.slow
 def test_tad_beats_dreamer_zero_shot():
+    """TAD-CE beats Dreamer on every one of three seeds (one seed is luck: at 17d4557 seed 2 made 0.9 of a mean 5.3).
+
+    The margin sits between the learners that cannot find the task (at most 1.9 on any seed: Dreamer w/ r, and TAD-CE
+    under the default 3-nat KL) and TAD-CE at this preset (3.4 to 5.3), ladder R4.
+    """
     steps = 1500
-    tad = TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="ce", seed=0, **LEARN).learn(steps)
-    dreamer = Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **LEARN).learn(steps)
-    tad_test, dreamer_test = _zero_shot_return(tad), _zero_shot_return(dreamer)
-    print(f"zero-shot test return after {steps} steps: TAD-CE {tad_test:.2f}, Dreamer {dreamer_test:.2f}")
-    # The best a reward-blind policy can expect is E[d] * v = 0 per step; a reward-informed one ~ |d| * (20 - 2).
-    assert tad_test > dreamer_test + 4.0
-    assert tad_test > 4.0
+    dreamer_test = _zero_shot_return(Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **LEARN).learn(steps))
+    for seed in (0, 1, 2):
+        tad = TAD("MultiInputPolicy", ToySpeedEnv(), task_loss="ce", seed=seed, **LEARN).learn(steps)
+        tad_test = _zero_shot_return(tad)
+        print(f"zero-shot test return after {steps} steps, seed {seed}: TAD-CE {tad_test:.2f}, Dreamer {dreamer_test:.2f}")
+        # The best a reward-blind policy can expect is E[d] * v = 0 per step; a reward-informed one ~ |d| * (20 - 2).
+        assert tad_test > dreamer_test + 2.5, f"seed {seed}"
