@@ -16,7 +16,7 @@ R3          TadHalfCheetahFwdBack-v0                50k         task visible onl
 
 R4 (task inference in isolation) is the toy distribution of ``tests/test_tad_learning.py`` (``ToySpeedEnv``: the
 goal's sign and size show only in the reward), 1500 env steps with that test's preset (a small network and the
-balanced KL: the default's 3 free nats exceed the toy's whole task information), zero-shot on its test goals:
+balanced KL: under the default's 3 free nats the toy's prior barely trains), zero-shot on its test goals:
 ``--rungs R4`` runs TAD-CE, Dreamer w/ r and Dreamer in this process (about a minute each) and appends one JSON line
 per (learner, seed) to ``<out>/R4/results.jsonl``; ``--rungs R4 --variants ...`` runs the named model-based variants
 instead, their overrides laid over the test's preset (to dissect what a default change does to task inference).

@@ -16,9 +16,9 @@ from tests.toy_envs import ToySpeedEnv
 from sb3_tad import TAD, Dreamer
 from tad_envs.wrappers import RewardObservationWrapper
 
-# Under the default KL's 3 free nats this small model keeps 91% of its steps under the floor, where the plain KL
+# Under the default KL's 3 free nats nearly all of this small model's steps sit under the floor, where the plain KL
 # trains neither side, and its imagination (which rolls the prior) does not find the task; DreamerV3's balanced form
-# (1 free nat) trains the prior on every step (benchmarks/results/ladder/README.md, R4).
+# (1 free nat) trains the prior on every step (ladder R4, benchmarks/results/ladder/README.md).
 TOY_KL = dict(kl_form="balanced", free_nats=1.0, kl_scale=1.0)
 
 LEARN = dict(
@@ -77,11 +77,8 @@ def test_world_model_losses_go_down():
 
 @pytest.mark.slow
 def test_tad_beats_dreamer_zero_shot():
-    """TAD-CE beats Dreamer on every one of three seeds (one seed is luck: at 17d4557 seed 2 made 0.9 of a mean 5.3).
-
-    The margin sits between the learners that cannot find the task (at most 1.9 on any seed: Dreamer w/ r, and TAD-CE
-    under the default 3-nat KL) and TAD-CE at this preset (3.4 to 5.3), ladder R4.
-    """
+    """TAD-CE beats Dreamer on each of three seeds (one seed can be luck), by a margin that lies between the learners
+    that cannot find the task and TAD-CE at this preset on every seed of ladder R4."""
     steps = 1500
     dreamer_test = _zero_shot_return(Dreamer("MultiInputPolicy", ToySpeedEnv(), seed=0, **LEARN).learn(steps))
     for seed in (0, 1, 2):
