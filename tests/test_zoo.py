@@ -128,7 +128,7 @@ def test_yaml_has_an_entry_for_every_suite_id(algo):
         if algo == "recurrentppo_r":  # RL2 sees the previous action too
             assert hp["env_wrapper"][0]["tad_envs.wrappers.RewardObservationWrapper"]["include_action"] is True
     # budgets and sizes name their paper-scale values beside them
-    assert len(re.findall(r"# paper-scale", path.read_text())) >= len(tad_envs.ENV_IDS)
+    assert len(re.findall(r"#[^\n]*paper-scale", path.read_text())) >= len(tad_envs.ENV_IDS)
 
 
 def test_yaml_variants_set_their_flags():

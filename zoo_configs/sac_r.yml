@@ -38,7 +38,7 @@
 
 TadCheetahSpeed-v0:
   <<: *dmc
-  n_timesteps: !!float 1e5  # paper-scale: 1e6 (Dreamer's DMC budget)
+  n_timesteps: !!float 5e5  # the results grid's budget; paper-scale: 1e6 (Dreamer's DMC budget)
 TadCheetahSpeedB015-v0:
   <<: *dmc
   n_timesteps: !!float 1e5  # paper-scale: 1e6 (Dreamer's DMC budget)

@@ -50,7 +50,7 @@
 
 TadCheetahSpeed-v0:
   <<: *dmc
-  n_timesteps: !!float 3e4  # paper-scale: 1e6 (Dreamer's DMC budget)
+  n_timesteps: !!float 5e5  # the results grid's budget; paper-scale: 1e6 (Dreamer's DMC budget)
 TadCheetahSpeedB015-v0:
   <<: *dmc
   n_timesteps: !!float 3e4  # paper-scale: 1e6 (Dreamer's DMC budget)
@@ -80,10 +80,10 @@ TadCheetahMix-v0:
   n_timesteps: !!float 3e4  # paper-scale: 1e6 (Dreamer's DMC budget)
 TadWalkerStandWalk-v0:
   <<: *dmc
-  n_timesteps: !!float 3e4  # paper-scale: 1e6 (Dreamer's DMC budget)
+  n_timesteps: !!float 3e5  # the results grid's budget; paper-scale: 1e6 (Dreamer's DMC budget)
 TadWalkerWalkProstrate-v0:
   <<: *dmc
-  n_timesteps: !!float 3e4  # paper-scale: 1e6 (Dreamer's DMC budget)
+  n_timesteps: !!float 3e5  # the results grid's budget; paper-scale: 1e6 (Dreamer's DMC budget)
 TadCheetahRunMass-v0:
   <<: *dmc
   n_timesteps: !!float 3e4  # paper-scale: 1e6 (Dreamer's DMC budget)
@@ -102,7 +102,7 @@ TadHalfCheetahFwdBack-v0:
   n_timesteps: !!float 3e5  # the results grid's budget; paper-scale: 1e7 (the paper's table)
 TadHalfCheetahVel-v0:
   <<: *mujoco
-  n_timesteps: !!float 3e4  # paper-scale: 1e7 (the paper's table)
+  n_timesteps: !!float 3e5  # the results grid's budget; paper-scale: 1e7 (the paper's table)
 TadHumanoidDirec2D-v0:
   <<: *mujoco
   n_timesteps: !!float 6e4  # paper-scale: 1e6 (the paper's table)

@@ -100,7 +100,7 @@ TadHalfCheetahFwdBack-v0:
   n_timesteps: !!float 3e4  # paper-scale: 1e7 (the paper's table)
 TadHalfCheetahVel-v0:
   <<: *mujoco
-  n_timesteps: !!float 3e4  # paper-scale: 1e7 (the paper's table)
+  n_timesteps: !!float 3e5  # the results grid's budget; paper-scale: 1e7 (the paper's table)
 TadHumanoidDirec2D-v0:
   <<: *mujoco
   n_timesteps: !!float 6e4  # paper-scale: 1e6 (the paper's table)
