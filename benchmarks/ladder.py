@@ -142,6 +142,10 @@ VARIANTS: dict[str, Variant] = {
         "tad", {"world_model_kwargs": dict(_BALANCED_KL)},
         note="DreamerV3's balanced KL (0.8 to the prior), 1 free nat on the posterior side, unit weight",
     ),
+    "tad_plain_kl_1nat": Variant(
+        "tad", {"world_model_kwargs": {**_AUTHORS_KL, "free_nats": 1.0}},
+        note="the authors' plain KL with 1 free nat (which of floor and form matters)",
+    ),
     "dreamer_balanced_kl": Variant(
         "dreamer", {"world_model_kwargs": dict(_BALANCED_KL)},
         note="Dreamer with the balanced KL of before",
