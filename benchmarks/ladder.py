@@ -288,7 +288,7 @@ def markdown(summary: Mapping[str, Any]) -> str:
         tasks = "; ".join("/".join(f"{x:.0f}" for x in t) for t in row["tasks"])
         setting = VARIANTS[row["variant"]].note if row["variant"] in VARIANTS else ""
         if row["rung"] == "R4":
-            setting = f"toy distribution (the test's preset: small network, balanced KL), zero-shot test return; {setting}"
+            setting = f"toy distribution (the test's preset, the variant's overrides over it), zero-shot test return; {setting}"
         minutes = f"{row['wall_s'] / row['n'] / 60:.0f}" if "wall_s" in row else ""
         lines.append(f"| {row['rung']} | {row['variant']} | {spread} | {row['n']} | {per_seed} | {tasks} | {minutes} | {setting} |")
     return "\n".join(lines) + "\n"
