@@ -58,8 +58,8 @@ def markdown_table(summary: Mapping[str, Any]) -> str:
     head = ["distribution", *(f"{r['label']} train / test" for r in rows.values())]
     line = [summary["env_id"], *(f"{_cell(r['train'])} / {_cell(r['test'])}" for r in rows.values())]
     out = [
-        f"Zero-shot return after {summary['n_timesteps']} env steps, mean ± std over seeds (n=1: one seed), first "
-        "episode in each task; the learning curves end at these numbers.",
+        f"Zero-shot return after {summary['n_timesteps']} env steps, mean ± std over seeds (n=1: one seed); each "
+        "evaluation episode is a first episode in its task (fresh recurrent state); the learning curves end at these numbers.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
