@@ -67,6 +67,8 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
             if not (folder / name).is_file():
                 parser.error(f"{folder} has no {name} (a grid or ladder checkpoint folder holds both)")
         model = algorithm_class(algo).load(folder / "model.zip", device="cpu")
+        if not hasattr(model.policy, "world_model"):
+            parser.error(f"{algo!r} has no world model (the TAD family's members have one)")
         model.load_replay_buffer(folder / "replay_buffer.pkl")
         row = {"checkpoint": str(folder), "algo": algo, **kl_floor(model, args.batches, args.batch_size)}
         print(json.dumps(row), flush=True)
