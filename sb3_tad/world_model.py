@@ -77,7 +77,7 @@ class WorldModelLossConfig:
         ``"balanced"`` (DreamerV2/V3, above). The defaults (plain, 3 free nats, ``kl_scale=0.5``) were chosen on the
         learning ladder over the balanced form with 1 free nat and unit scale (the README's table of defaults);
         checkpoints keep the settings they were saved with. A model whose KL sits under 3 nats on nearly every step
-        (a small latent on a simple task) keeps its prior untrained under the plain form: there the balanced form
+        (a small latent on a simple task) trains its prior on few steps under the plain form: there the balanced form
         with 1 free nat learns where the plain does not (``benchmarks/kl_floor.py`` measures the share)
     :param reward_scale: weight of the reward head's term
     :param continue_scale: weight of the continue head's term
