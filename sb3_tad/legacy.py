@@ -70,12 +70,16 @@ def upgrade_attributes(attrs: dict[str, Any], action_dim: int) -> bool:
 #: Behaviour defaults that changed after checkpoints began to save every setting: what a checkpoint saved before
 #: then trained with (a fixed entropy weight) where its ``behavior_kwargs`` does not say.
 LEGACY_BEHAVIOR_DEFAULTS: dict[str, Any] = {"actor_entropy": 3e-4, "entropy_lr": None}
-BEHAVIOR_FIELDS = tuple(f.name for f in dataclasses.fields(BehaviorConfig))
 
 #: World-model loss defaults that changed after checkpoints began to save every setting: the balanced KL with one
 #: free nat at unit weight, what a checkpoint saved before trained with where its ``world_model_kwargs`` does not say.
 LEGACY_WORLD_MODEL_DEFAULTS: dict[str, Any] = {"free_nats": 1.0, "kl_balance": 0.8, "kl_scale": 1.0, "kl_form": "balanced"}
-WORLD_MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(WorldModelLossConfig))
+
+# settings group -> (its config class, the defaults of then that fill what a partial saved dict does not name)
+_LEGACY_GROUP_DEFAULTS: dict[str, tuple[type, dict[str, Any]]] = {
+    "behavior_kwargs": (BehaviorConfig, LEGACY_BEHAVIOR_DEFAULTS),
+    "world_model_kwargs": (WorldModelLossConfig, LEGACY_WORLD_MODEL_DEFAULTS),
+}
 
 # TADPolicy constructor arguments that became behavior_kwargs keys
 _LEGACY_POLICY_ARGS = ("actor_lr", "critic_lr", "actor_entropy", "target_entropy", "entropy_lr")
@@ -111,13 +115,11 @@ class LegacyCheckpointMixin:
         kwargs = self.__dict__.get("policy_kwargs") or {}
         if "reward_target" not in kwargs:
             self.policy_kwargs = {**kwargs, "reward_target": "arrival"}  # type: ignore[attr-defined]
-        # Saved before TAD wrote every behaviour setting (a partial dict): the defaults of then fill the gaps.
-        behavior = self.__dict__.get("behavior_kwargs") or {}
-        if not isinstance(behavior, BehaviorConfig) and set(BEHAVIOR_FIELDS) - set(behavior):
-            self.behavior_kwargs = {**LEGACY_BEHAVIOR_DEFAULTS, **behavior}  # type: ignore[attr-defined]
-        loss = self.__dict__.get("world_model_kwargs") or {}
-        if not isinstance(loss, WorldModelLossConfig) and set(WORLD_MODEL_FIELDS) - set(loss):
-            self.world_model_kwargs = {**LEGACY_WORLD_MODEL_DEFAULTS, **loss}  # type: ignore[attr-defined]
+        # Saved before TAD wrote every setting of a group (a partial dict): the defaults of then fill the gaps.
+        for group, (config_class, defaults) in _LEGACY_GROUP_DEFAULTS.items():
+            saved = self.__dict__.get(group) or {}
+            if not isinstance(saved, config_class) and {f.name for f in dataclasses.fields(config_class)} - set(saved):
+                setattr(self, group, {**defaults, **saved})
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
         """SB3's ``set_parameters``; also accepts the parameter names of checkpoints from before ``policy.behavior``."""
