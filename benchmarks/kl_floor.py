@@ -36,8 +36,7 @@ def kl_floor(model: Any, batches: int = 4, batch_size: int = 50, seed: int = 0) 
     with th.no_grad():
         for _ in range(batches):
             batch = model.replay_buffer.sample(batch_size, model.seq_len)
-            B, T = batch.rewards.shape
-            states = wm.rssm.observe(wm.encoder(batch.observations, (B, T)), batch.actions, batch.rewards, batch.is_first)
+            states = wm.loss(batch.observations, batch.actions, batch.rewards, batch.is_first, batch.is_terminal).states
             kls.append(gaussian_kl(states.post_mean, states.post_std, states.prior_mean, states.prior_std).flatten())
     kl = th.cat(kls).numpy()
     return {

@@ -210,6 +210,14 @@ def test_kl_floor_counts_the_steps_under_the_free_nats(tmp_path: Path, capsys) -
     with pytest.raises(SystemExit):
         kl_floor.main([str(tmp_path / "empty")])
     assert "has no model.zip" in capsys.readouterr().err
+    from stable_baselines3 import SAC
+
+    sac = SAC("MlpPolicy", ToySpeedEnv(), learning_starts=10, seed=0).learn(20)
+    sac.save(tmp_path / "sac" / "model")
+    sac.save_replay_buffer(tmp_path / "sac" / "replay_buffer.pkl")
+    with pytest.raises(SystemExit):
+        kl_floor.main([str(tmp_path / "sac"), "--algos", "sac"])
+    assert "'sac' has no world model" in capsys.readouterr().err
 
 
 def test_ladder_r4_rows_and_table(tmp_path: Path) -> None:
