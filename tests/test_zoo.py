@@ -129,6 +129,8 @@ def test_yaml_has_an_entry_for_every_suite_id(algo):
             assert hp["env_wrapper"][0]["tad_envs.wrappers.RewardObservationWrapper"]["include_action"] is True
     # budgets and sizes name their paper-scale values beside them
     assert len(re.findall(r"#[^\n]*paper-scale", path.read_text())) >= len(tad_envs.ENV_IDS)
+    bare = [line for line in path.read_text().splitlines() if "n_timesteps:" in line and "paper-scale" not in line]
+    assert not bare, f"{path.name}: budgets without their paper-scale value: {bare}"
 
 
 def test_yaml_variants_set_their_flags():
