@@ -14,7 +14,7 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3 import SAC
 from tests.test_evaluation import TEST_SPEEDS, PixelPointSpeedEnv, PointSpeedEnv  # the toy task distribution
 
-from sb3_tad.experiments import grid, jobs, plots, report
+from sb3_tad.experiments import grid, jobs, plots, report, zoo
 
 ENV_ID = "TadPendulumAngle-v0"
 EPISODE = {"episode_steps": 20}  # 10 agent steps at action repeat 2
@@ -143,6 +143,36 @@ def test_jobs_run_seed_major_with_their_own_overrides():
     jobs = grid.make_jobs(["tad", "sac"], [0, 1], ENV_ID, 10, "out", hyperparams={"*": {"gamma": 0.9}, "sac": {"tau": 0.01}})
     assert [j.name for j in jobs] == ["tad_s0", "sac_s0", "tad_s1", "sac_s1"]  # a stopped grid keeps comparable seeds
     assert jobs[0].hyperparams == {"gamma": 0.9} and jobs[1].hyperparams == {"gamma": 0.9, "tau": 0.01}
+
+
+def test_without_a_budget_each_algorithm_trains_for_its_yaml_budget(tmp_path):
+    """``-n`` left out: each job takes ``n_timesteps`` of its algorithm's YAML entry for the id (PlaNet's CPU
+    budget beside TAD's grid budget), and the table names each budget where they differ."""
+    from sb3_tad.experiments.zoo import load_hyperparams
+
+    env_id = "TadCheetahSpeed-v0"
+    expected = {a: int(float(load_hyperparams(a, env_id)["n_timesteps"])) for a in ("tad", "planet")}
+    assert expected["tad"] != expected["planet"]  # the case this guards
+    jobs = grid.make_jobs(["tad", "planet"], [0, 1], env_id, None, tmp_path)
+    assert {(j.algo, j.n_timesteps) for j in jobs} == set(expected.items())
+    assert {j.n_timesteps for j in grid.make_jobs(["tad", "planet"], [0], env_id, 64, tmp_path)} == {64}
+
+    summary = grid.main(["--env", env_id, "--algos", "tad", "planet", "--seeds", "0", "--out", str(tmp_path),
+                         "--report-only", "--no-figures"])
+    assert summary["n_timesteps"] is None
+    assert {a: r["n_timesteps"] for a, r in summary["algorithms"].items()} == expected
+    table = (tmp_path / "results.md").read_text()
+    assert f"| PlaNet ({expected['planet']} steps) train / test |" in table and "after each algorithm's budget" in table
+    assert f"| TAD-CE ({expected['tad']} steps) | n/a | n/a | 0 | - |" in table
+    assert not (tmp_path / "learning_curves.png").exists()  # no job has an evaluation to draw yet
+
+
+def test_an_entry_without_n_timesteps_names_the_file(tmp_path):
+    conf = tmp_path / "mine.yml"
+    conf.write_text("TadCheetahSpeed-v0:\n  policy: MultiInputPolicy\n")
+    with pytest.raises(ValueError, match=r"mine\.yml: the entry for 'TadCheetahSpeed-v0' has no n_timesteps"):
+        zoo.budget("tad", "TadCheetahSpeed-v0", conf)
+    assert zoo.budget("tad", "TadCheetahSpeed-v0") == int(float(zoo.load_hyperparams("tad", "TadCheetahSpeed-v0")["n_timesteps"]))
 
 
 def test_progress_tells_apart_jobs_of_the_same_name_in_different_grids(tmp_path):

@@ -1,14 +1,16 @@
-"""The comparison grid (the harness): algorithms x seeds on one env id with one budget, in parallel processes.
+"""The comparison grid (the harness): algorithms x seeds on one env id, in parallel processes.
 
 ::
 
     python -m sb3_tad.experiments.grid --env TadCheetahSpeed-v0 --algos tad dreamer sac_r sac --seeds 0 1 2 \\
         -n 30000 --eval-freq 5000 --out runs/cheetah_speed
 
-Each job (one algorithm, one seed) builds its model the way rl_zoo3 does, from
-``zoo_configs/<algo>.yml`` (wrappers, normalisation, schedules, ``policy_kwargs``), trains for the
-budget and, every ``eval_freq`` env steps, evaluates zero-shot on the train *and* test splits
-(:func:`sb3_tad.experiments.evaluation.evaluate_task_distribution`) and appends the point to its learning curve.
+Every job trains for ``-n`` env steps; without ``-n``, each algorithm for its own budget on the id, the
+``n_timesteps`` of its YAML entry (so PlaNet's CPU budget and the actors' larger ones share one grid). Each job
+(one algorithm, one seed) builds its model the way rl_zoo3 does, from ``zoo_configs/<algo>.yml`` (wrappers,
+normalisation, schedules, ``policy_kwargs``), trains for its budget and, every ``eval_freq`` env steps, evaluates
+zero-shot on the train *and* test splits (:func:`sb3_tad.experiments.evaluation.evaluate_task_distribution`) and
+appends the point to its learning curve.
 After each evaluation it checkpoints (model, replay buffer, ``VecNormalize``) so an interrupted
 run resumes where it stopped. Layout of ``--out``::
 
@@ -44,10 +46,6 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-
-
-
-
 from sb3_tad.experiments.jobs import DEFAULT_GYM_PACKAGES, Job, _read_curve, _run_job_safely
 from sb3_tad.experiments.report import markdown_table, summarize, write_figures, write_outputs
 
@@ -57,17 +55,19 @@ def make_jobs(
     algos: Sequence[str],
     seeds: Sequence[int],
     env_id: str,
-    n_timesteps: int,
+    n_timesteps: int | None,
     out_dir: str | os.PathLike,
     hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
     **job_kwargs: Any,
 ) -> list[Job]:
     """The jobs of a grid.
 
+    :param n_timesteps: env steps of every job; None: each algorithm's YAML budget on ``env_id``
+        (:func:`sb3_tad.experiments.zoo.budget`)
     :param hyperparams: overrides per algorithm name; the key ``"*"`` applies to all
     :param job_kwargs: other :class:`Job` fields
     """
-    from sb3_tad.experiments.zoo import ALGORITHMS
+    from sb3_tad.experiments.zoo import ALGORITHMS, budget
 
     if not algos or not seeds:
         raise ValueError("the grid needs at least one algorithm and one seed")
@@ -76,8 +76,9 @@ def make_jobs(
     unknown = [a for a in algos if a not in ALGORITHMS]
     if unknown:
         raise ValueError(f"unknown algorithm(s) {unknown}: expected names of sb3_tad.experiments.zoo.ALGORITHMS {sorted(ALGORITHMS)}")
-    if n_timesteps < 1:
+    if n_timesteps is not None and n_timesteps < 1:
         raise ValueError(f"n_timesteps must be >= 1, got {n_timesteps}")
+    budgets = {algo: budget(algo, env_id) if n_timesteps is None else int(n_timesteps) for algo in algos}
     hyperparams = hyperparams or {}
     unknown = [k for k in hyperparams if k != "*" and k not in algos]
     if unknown:
@@ -85,7 +86,7 @@ def make_jobs(
     # Seed-major: every algorithm's first seed runs before any second seed, so a grid stopped part-way (a session
     # or allocation ending) still holds comparable algorithms.
     return [
-        Job(algo, int(seed), env_id, int(n_timesteps), str(out_dir), hyperparams={**hyperparams.get("*", {}), **hyperparams.get(algo, {})}, **job_kwargs)
+        Job(algo, int(seed), env_id, budgets[algo], str(out_dir), hyperparams={**hyperparams.get("*", {}), **hyperparams.get(algo, {})}, **job_kwargs)
         for seed in seeds
         for algo in algos
     ]
@@ -190,7 +191,7 @@ def run_grid(
     algos: Sequence[str],
     seeds: Sequence[int],
     env_id: str,
-    n_timesteps: int,
+    n_timesteps: int | None,
     out_dir: str | os.PathLike,
     backend: str = "local",
     max_workers: int | None = None,
@@ -207,7 +208,7 @@ def run_grid(
     :param algos: zoo names, e.g. ``["tad", "dreamer", "sac_r", "sac"]``
     :param seeds: seeds, e.g. ``[0, 1, 2]``
     :param env_id: one environment id
-    :param n_timesteps: env steps per job
+    :param n_timesteps: env steps per job; None: each algorithm's YAML budget on ``env_id``
     :param out_dir: output folder
     :param backend: ``"local"`` or ``"ray"``
     :param max_workers: parallel jobs (local; default: the CPU count, at most the number of jobs)
@@ -231,12 +232,14 @@ def run_grid(
     # Share the cores between the parallel jobs (torch would otherwise start one thread per core in each).
     job_kwargs.setdefault("threads", max(1, n_cpus // workers))
     jobs = make_jobs(algos, seeds, env_id, n_timesteps, out_dir, hyperparams, **job_kwargs)
+    budgets = {job.algo: job.n_timesteps for job in jobs}
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     todo = [job for job in jobs if not job.result_path.is_file()]
     if report_only:
         log(f"{len(jobs)} jobs on {env_id}, {len(jobs) - len(todo)} finished; reporting without running")
     else:
-        log(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already finished) on {env_id}, {n_timesteps} steps each; "
+        steps = f"{n_timesteps} steps each" if n_timesteps is not None else "steps: " + ", ".join(f"{a} {n}" for a, n in budgets.items())
+        log(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already finished) on {env_id}, {steps}; "
             f"backend={backend}" + (f", {workers} workers x {job_kwargs['threads']} threads" if backend == "local" else ""))
     if todo and not report_only:
         if backend == "local":
@@ -244,9 +247,9 @@ def run_grid(
         else:
             _run_ray(todo, ray_address, status_every, log)
     results = [_outcome(job, report_only) for job in jobs]
-    summary = summarize(results, algos, env_id, n_timesteps)
-    write_outputs(summary, results, Path(out_dir))
-    log(f"wrote {Path(out_dir) / 'results.md'}, results.json, learning_curves.png")
+    summary = summarize(results, algos, env_id, budgets)
+    written = write_outputs(summary, results, Path(out_dir))
+    log(f"wrote {', '.join(str(path) for path in written)}")
     if figures:
         for path in write_figures(results, Path(out_dir), job_kwargs.get("env_kwargs")):
             log(f"wrote {path}")
@@ -294,7 +297,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--env", required=True, help="environment id")
     parser.add_argument("--algos", nargs="+", required=True, help="zoo names: tad tad_sc dreamer sac_r sac ...")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("-n", "--n-timesteps", type=int, required=True, help="env steps per job")
+    parser.add_argument(
+        "-n", "--n-timesteps", type=int, default=None,
+        help="env steps per job (default: each algorithm's n_timesteps for the id in zoo_configs/<algo>.yml)",
+    )  # fmt: skip
     parser.add_argument("--out", required=True, help="output folder (rerun the same command to resume)")
     parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evaluations / checkpoints")
     parser.add_argument("--eval-episodes", type=int, default=1, help="trials per task at each evaluation")

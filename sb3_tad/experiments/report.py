@@ -12,18 +12,23 @@ import numpy as np
 from sb3_tad.checkpoints import atomic_write_json
 
 
-
-
 # ----------------------------------------------------------------------------- outputs
-def summarize(results: Sequence[Mapping[str, Any]], algos: Sequence[str], env_id: str, n_timesteps: int) -> dict[str, Any]:
-    """Mean and std over seeds of each algorithm's final train / test (and few-shot) returns."""
+def summarize(
+    results: Sequence[Mapping[str, Any]], algos: Sequence[str], env_id: str, n_timesteps: int | Mapping[str, int]
+) -> dict[str, Any]:
+    """Mean and std over seeds of each algorithm's final train / test (and few-shot) returns.
+
+    :param n_timesteps: the budget of every job, or each algorithm's; the summary's ``n_timesteps`` is the common
+        budget, None where they differ (each row keeps its own)
+    """
     from sb3_tad.experiments.zoo import LABELS
 
+    budgets = {a: int(n_timesteps[a]) for a in algos} if isinstance(n_timesteps, Mapping) else dict.fromkeys(algos, int(n_timesteps))
     rows = {}
     for algo in algos:
         runs = [r for r in results if r["job"]["algo"] == algo]
         ok = [r for r in runs if "error" not in r and not r.get("unfinished")]
-        row: dict[str, Any] = {"label": LABELS.get(algo, algo), "seeds": [r["job"]["seed"] for r in ok],
+        row: dict[str, Any] = {"label": LABELS.get(algo, algo), "n_timesteps": budgets[algo], "seeds": [r["job"]["seed"] for r in ok],
                                "failed_seeds": [r["job"]["seed"] for r in runs if "error" in r]}
         # a grid reported while it runs: each unfinished seed's latest evaluation (None before its first)
         unfinished = [r for r in runs if r.get("unfinished")]
@@ -40,7 +45,8 @@ def summarize(results: Sequence[Mapping[str, Any]], algos: Sequence[str], env_id
             if few:
                 row[f"{split}_few_shot"] = [float(np.mean(col)) for col in zip(*few)]
         rows[algo] = row
-    return {"env_id": env_id, "n_timesteps": n_timesteps, "algorithms": rows}
+    common = set(budgets.values())
+    return {"env_id": env_id, "n_timesteps": common.pop() if len(common) == 1 else None, "algorithms": rows}
 
 
 def _cell(stat: Mapping[str, Any]) -> str:
@@ -55,11 +61,15 @@ def _cell(stat: Mapping[str, Any]) -> str:
 def markdown_table(summary: Mapping[str, Any]) -> str:
     """The paper's layout (one row per distribution, ``train / test`` per algorithm), then a detail table."""
     rows = summary["algorithms"]
-    head = ["distribution", *(f"{r['label']} train / test" for r in rows.values())]
+    common = summary["n_timesteps"]
+    # each algorithm's budget in its column's name where they differ (PlaNet's CPU budget beside the actors')
+    names = {a: r["label"] if common is not None else f"{r['label']} ({r['n_timesteps']} steps)" for a, r in rows.items()}
+    head = ["distribution", *(f"{names[a]} train / test" for a in rows)]
     line = [summary["env_id"], *(f"{_cell(r['train'])} / {_cell(r['test'])}" for r in rows.values())]
+    budget = f"{common} env steps" if common is not None else "each algorithm's budget of env steps"
     out = [
-        f"Zero-shot return after {summary['n_timesteps']} env steps, mean ± std over seeds (n=1: one seed); each "
-        "evaluation episode is a first episode in its task (fresh recurrent state); the learning curves end at these numbers.",
+        f"Zero-shot return after {budget}, mean ± std over seeds (n=1: one seed); each evaluation episode is a "
+        "first episode in its task (fresh recurrent state); the learning curves end at these numbers.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -68,8 +78,8 @@ def markdown_table(summary: Mapping[str, Any]) -> str:
         "| algorithm | train | test | seeds | failed |",
         "|---|---|---|---|---|",
     ]
-    for r in rows.values():
-        out.append(f"| {r['label']} | {_cell(r['train'])} | {_cell(r['test'])} | {len(r['seeds'])} | "
+    for a, r in rows.items():
+        out.append(f"| {names[a]} | {_cell(r['train'])} | {_cell(r['test'])} | {len(r['seeds'])} | "
                    f"{', '.join(map(str, r['failed_seeds'])) or '-'} |")
     running = [(r["label"], u) for r in rows.values() for u in r.get("unfinished", ())]
     if running:
@@ -90,8 +100,12 @@ def markdown_table(summary: Mapping[str, Any]) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_outputs(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]], out_dir: Path) -> None:
-    """``results.md``, ``results.json`` (summary + every job's numbers) and ``learning_curves.png``."""
+def write_outputs(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
+    """``results.md``, ``results.json`` (summary + every job's numbers) and ``learning_curves.png`` (once a job has
+    an evaluation to draw).
+
+    :return: the files written
+    """
     from sb3_tad.experiments.plots import plot_learning_curves
     from sb3_tad.experiments.zoo import LABELS
 
@@ -99,10 +113,12 @@ def write_outputs(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any
     atomic_write_json(out_dir / "results.json", {"summary": summary, "jobs": list(results)})
     curves: dict[str, list[list[dict[str, Any]]]] = {}
     for r in results:
-        if "error" not in r:
+        if "error" not in r and r["curve"]:  # a job not yet evaluated has no point to draw
             curves.setdefault(LABELS.get(r["job"]["algo"], r["job"]["algo"]), []).append(r["curve"])
+    written = [out_dir / "results.md", out_dir / "results.json"]
     if curves:
-        plot_learning_curves(curves, out_dir / "learning_curves.png", title=f"{summary['env_id']} (zero-shot)")
+        written.append(plot_learning_curves(curves, out_dir / "learning_curves.png", title=f"{summary['env_id']} (zero-shot)"))
+    return written
 
 
 def write_figures(

@@ -137,6 +137,18 @@ def load_hyperparams(algo: str, env_id: str, conf_file: str | Path | None = None
     raise ValueError(f"{path} has no entry for {env_id!r} (and no 'default')")
 
 
+def budget(algo: str, env_id: str, conf_file: str | Path | None = None) -> int:
+    """The env-step budget of ``algo`` on ``env_id``: ``n_timesteps`` of its YAML entry (rl_zoo3's default run).
+
+    :raises ValueError: the entry has no ``n_timesteps``
+    """
+    hyperparams = load_hyperparams(algo, env_id, conf_file)
+    if "n_timesteps" not in hyperparams:
+        path = Path(conf_file) if conf_file is not None else config_path(algo)
+        raise ValueError(f"{path}: the entry for {env_id!r} has no n_timesteps, so {algo!r} has no budget there (pass one)")
+    return int(float(hyperparams["n_timesteps"]))
+
+
 # ----------------------------------------------------------------------------- argv editing
 def _option_value(argv: Sequence[str], *names: str) -> str | None:
     for i, token in enumerate(argv):
