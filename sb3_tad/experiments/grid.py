@@ -238,7 +238,8 @@ def run_grid(
     if report_only:
         log(f"{len(jobs)} jobs on {env_id}, {len(jobs) - len(todo)} finished; reporting without running")
     else:
-        steps = f"{n_timesteps} steps each" if n_timesteps is not None else "steps: " + ", ".join(f"{a} {n}" for a, n in budgets.items())
+        each = ", ".join(f"{algo} {n}" for algo, n in budgets.items())
+        steps = f"{n_timesteps} steps each" if n_timesteps is not None else f"steps: {each}"
         log(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already finished) on {env_id}, {steps}; "
             f"backend={backend}" + (f", {workers} workers x {job_kwargs['threads']} threads" if backend == "local" else ""))
     if todo and not report_only:

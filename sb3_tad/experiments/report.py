@@ -23,12 +23,16 @@ def summarize(
     """
     from sb3_tad.experiments.zoo import LABELS
 
-    budgets = {a: int(n_timesteps[a]) for a in algos} if isinstance(n_timesteps, Mapping) else dict.fromkeys(algos, int(n_timesteps))
+    if isinstance(n_timesteps, Mapping):
+        budgets = {algo: int(n_timesteps[algo]) for algo in algos}
+    else:
+        budgets = dict.fromkeys(algos, int(n_timesteps))
     rows = {}
     for algo in algos:
         runs = [r for r in results if r["job"]["algo"] == algo]
         ok = [r for r in runs if "error" not in r and not r.get("unfinished")]
-        row: dict[str, Any] = {"label": LABELS.get(algo, algo), "n_timesteps": budgets[algo], "seeds": [r["job"]["seed"] for r in ok],
+        row: dict[str, Any] = {"label": LABELS.get(algo, algo), "n_timesteps": budgets[algo],
+                               "seeds": [r["job"]["seed"] for r in ok],
                                "failed_seeds": [r["job"]["seed"] for r in runs if "error" in r]}
         # a grid reported while it runs: each unfinished seed's latest evaluation (None before its first)
         unfinished = [r for r in runs if r.get("unfinished")]
