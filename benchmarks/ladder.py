@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_tad.experiments.grid import _run_local, make_jobs
+from sb3_tad.experiments.grid import _run_local, interrupt_on_sigterm, make_jobs
 
 
 @dataclass(frozen=True)
@@ -325,12 +325,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--copy-to", type=Path, default=None, help="also write the table and curves here")
     args = parser.parse_args(argv)
     if not args.table_only:
-        if "R4" in args.rungs:
-            run_r4(args.seeds, args.out, args.n_timesteps or 1500, args.variants or R4_LEARNERS)
-        rungs = [r for r in args.rungs if r != "R4"]
-        if rungs:
-            variants = args.variants or ["sac", "dreamer", "tad"]
-            run(rungs, variants, args.seeds, args.out, args.max_workers, args.eval_episodes, args.final_episodes, args.n_timesteps)
+        interrupt_on_sigterm()
+        try:
+            if "R4" in args.rungs:
+                run_r4(args.seeds, args.out, args.n_timesteps or 1500, args.variants or R4_LEARNERS)
+            rungs = [r for r in args.rungs if r != "R4"]
+            if rungs:
+                variants = args.variants or ["sac", "dreamer", "tad"]
+                run(rungs, variants, args.seeds, args.out, args.max_workers, args.eval_episodes, args.final_episodes,
+                    args.n_timesteps)
+        except KeyboardInterrupt:
+            raise SystemExit(130) from None  # the jobs' checkpoints stay; rerun the same command to resume
     summary = write_table(args.out, args.copy_to)
     print(markdown(summary))
 

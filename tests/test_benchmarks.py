@@ -220,6 +220,18 @@ def test_kl_floor_counts_the_steps_under_the_free_nats(tmp_path: Path, capsys) -
     assert "'sac' has no world model" in capsys.readouterr().err
 
 
+def test_a_stopped_ladder_exits_130_and_leaves_no_job_training(tmp_path: Path) -> None:
+    """``kill`` on the ladder (a chain of runs being stopped) stops its job too, without a traceback."""
+    import signal
+
+    from tests.test_harness import _stop_mid_job
+
+    command = [sys.executable, "-m", "benchmarks.ladder", "--rungs", "R1", "--variants", "sac", "--seeds", "0",
+               "-n", "10000", "--out", str(tmp_path), "--max-workers", "1"]
+    done = _stop_mid_job(command, tmp_path / "R1" / "sac" / "jobs" / "sac_s0" / "progress.json", signal.SIGTERM)
+    assert done.returncode == 130 and "Traceback" not in done.stderr, done.stderr
+
+
 def test_ladder_r4_rows_and_table(tmp_path: Path) -> None:
     """R4 runs each learner once per seed, skips what is done, and lands in the ladder table."""
     from benchmarks import ladder

@@ -5,7 +5,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -188,6 +192,39 @@ def test_progress_tells_apart_jobs_of_the_same_name_in_different_grids(tmp_path)
     # one grid keeps the plain names
     one_grid = grid.make_jobs(["tad", "sac"], [0, 1], "TadPendulumAngle-v0", 100, tmp_path / "g")
     assert sorted(grid.job_labels(one_grid).values()) == ["sac_s0", "sac_s1", "tad_s0", "tad_s1"]
+
+
+def _stop_mid_job(command: list[str], progress: Path, sig: int) -> subprocess.CompletedProcess:
+    """Start ``command``, send ``sig`` once its job has written ``progress``, and check that the job stops too."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            cwd=Path(__file__).resolve().parents[1])
+    deadline = time.time() + 120
+    while not progress.is_file() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+    assert progress.is_file(), proc.communicate(timeout=30)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    time.sleep(2.5)  # an orphaned worker notices within a second
+    before = progress.read_text()
+    time.sleep(3.0)  # a job still training would rewrite progress.json every 1% of its budget (well under 3 s)
+    assert progress.read_text() == before, "a job went on training after its command was stopped"
+    return subprocess.CompletedProcess(command, proc.returncode, out, err)
+
+
+SAC_TINY_ARGS = ["-params", "learning_starts:20", "buffer_size:500", "batch_size:16", "policy_kwargs:dict(net_arch=[16])"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_stopped_grid_leaves_no_job_training(tmp_path, sig):
+    """Killed, even by SIGKILL, the grid leaves no worker training into its run folder (a rerun resumes there);
+    SIGTERM stops it as Ctrl-C does: exit status 130, a line that says the checkpoints are kept, no traceback."""
+    command = [sys.executable, "-m", "sb3_tad.experiments.grid", "--env", ENV_ID, "--algos", "sac", "--seeds", "0",
+               "-n", "20000", "--out", str(tmp_path), "--eval-freq", "20000", "--max-workers", "1", "--threads", "1",
+               "--no-figures", "--env-kwargs", "episode_steps:20", *SAC_TINY_ARGS]
+    done = _stop_mid_job(command, tmp_path / "jobs" / "sac_s0" / "progress.json", sig)
+    if sig == signal.SIGTERM:
+        assert done.returncode == 130 and "checkpoints are kept" in done.stdout and "Traceback" not in done.stderr
 
 
 def test_threads_flag_is_checked(capsys):

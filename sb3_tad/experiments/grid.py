@@ -23,9 +23,10 @@ run resumes where it stopped. Layout of ``--out``::
     figures/speed_<algo>.png               speed vs time step per test task (speed distributions)
     figures/latents_<algo>.png             t-SNE of the recurrent state / world-model latent by task
 
-Rerunning the same command skips finished jobs (``result.json`` exists) and resumes the others; the same
-command with ``--report-only`` runs nothing and writes the outputs of what has finished so far (unfinished jobs:
-their latest evaluation and curves), beside a grid still running.
+Ctrl-C, ``kill`` or the grid's process dying (local backend on POSIX: even by SIGKILL) stops its jobs too, so no
+job trains on unseen into a run folder. Rerunning the same command skips finished jobs (``result.json`` exists)
+and resumes the others; the same command with ``--report-only`` runs nothing and writes the outputs of what has
+finished so far (unfinished jobs: their latest evaluation and curves), beside a grid still running.
 Backends: ``local`` (a spawn ``ProcessPoolExecutor`` sized to the machine) and ``ray`` (``ray.init()``
 locally, or an existing cluster with ``--ray-address``; ``--out`` must then be on a shared filesystem).
 """
@@ -38,6 +39,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -116,6 +118,20 @@ def _progress_line(jobs: Sequence[Job], done: set[Path], labels: Mapping[Path, s
     return f"[{time.strftime('%H:%M:%S')}] {len(done)}/{len(jobs)} done" + (" | " + " | ".join(parts) if parts else "")
 
 
+def _exit_when_orphaned(parent_pid: int, every_s: float = 1.0) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(every_s)
+    os._exit(1)  # the checkpoints are written atomically: the last one stays loadable
+
+
+def _run_job_in_worker(job: Job, parent_pid: int) -> dict[str, Any]:
+    """A pool worker's job, which stops once the grid's process is gone, however it died (POSIX: the worker is
+    re-parented). A pool's worker otherwise trains on without its parent, and a rerun would put a second process
+    on the same run folder."""
+    threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
+    return _run_job_safely(job)
+
+
 def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: Callable[[str], None]) -> list[dict[str, Any]]:
     # keyed by folder, not name: jobs of different grids (the ladder's variants) share names
     results: dict[Path, dict[str, Any]] = {}
@@ -125,7 +141,7 @@ def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: 
     # spawn: fresh interpreters (no forked torch/MuJoCo state), the same on Linux, macOS and Windows.
     pool = ProcessPoolExecutor(max_workers=max_workers, mp_context=get_context("spawn"))
     try:
-        futures: dict[Future, Job] = {pool.submit(_run_job_safely, job): job for job in jobs}
+        futures: dict[Future, Job] = {pool.submit(_run_job_in_worker, job, os.getpid()): job for job in jobs}
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=min(status_every, 5.0), return_when=FIRST_COMPLETED)
@@ -292,6 +308,12 @@ def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def interrupt_on_sigterm() -> None:
+    """Make ``kill`` (or a scheduler's time limit) stop a command line's workers too, as Ctrl-C does: SIGTERM raises
+    ``KeyboardInterrupt``, which the pool's loop turns into stopping its workers; the checkpoints stay for a rerun."""
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run a grid of algorithms x seeds on one env id and write its table, JSON and learning curves."""
     parser = argparse.ArgumentParser(prog="python -m sb3_tad.experiments.grid", description=main.__doc__)
@@ -327,17 +349,19 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.threads is not None and args.threads < 1:
         parser.error(f"--threads must be >= 1, got {args.threads}")
     thread_kwargs = {} if args.threads is None else {"threads": args.threads}
-    # `kill` (or a scheduler's time limit) stops the workers too, like Ctrl-C; checkpoints stay for a rerun.
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    summary = run_grid(
-        args.algos, args.seeds, args.env, args.n_timesteps, args.out,
-        backend=args.backend, max_workers=args.max_workers, ray_address=args.ray_address,
-        status_every=args.status_every, hyperparams=_parse_overrides(args.hyperparams), figures=not args.no_figures,
-        report_only=args.report_only,
-        eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, final_episodes=args.final_episodes,
-        few_shot_episodes=args.few_shot, env_kwargs=env_kwargs, gym_packages=tuple(args.gym_packages), device=args.device,
-        checkpoint_replay_buffer=not args.no_replay_checkpoint, **thread_kwargs,
-    )
+    interrupt_on_sigterm()
+    try:
+        summary = run_grid(
+            args.algos, args.seeds, args.env, args.n_timesteps, args.out,
+            backend=args.backend, max_workers=args.max_workers, ray_address=args.ray_address,
+            status_every=args.status_every, hyperparams=_parse_overrides(args.hyperparams),
+            figures=not args.no_figures, report_only=args.report_only,
+            eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, final_episodes=args.final_episodes,
+            few_shot_episodes=args.few_shot, env_kwargs=env_kwargs, gym_packages=tuple(args.gym_packages),
+            device=args.device, checkpoint_replay_buffer=not args.no_replay_checkpoint, **thread_kwargs,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None  # the loop has said where the checkpoints are; no traceback
     print(markdown_table(summary))
     return summary
 
