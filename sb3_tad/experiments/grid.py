@@ -124,12 +124,11 @@ def _exit_when_orphaned(parent_pid: int, every_s: float = 1.0) -> None:
     os._exit(1)  # the checkpoints are written atomically: the last one stays loadable
 
 
-def _run_job_in_worker(job: Job, parent_pid: int) -> dict[str, Any]:
-    """A pool worker's job, which stops once the grid's process is gone, however it died (POSIX: the worker is
-    re-parented). A pool's worker otherwise trains on without its parent, and a rerun would put a second process
-    on the same run folder."""
+def _watch_parent(parent_pid: int) -> None:
+    """A pool worker's initializer: the worker exits once the grid's process is gone, however it died (POSIX: the
+    worker is re-parented). A pool's worker otherwise trains on without its parent, and a rerun would put a second
+    process on the same run folder."""
     threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
-    return _run_job_safely(job)
 
 
 def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: Callable[[str], None]) -> list[dict[str, Any]]:
@@ -139,9 +138,11 @@ def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: 
     labels = job_labels(jobs)
     last_status = 0.0
     # spawn: fresh interpreters (no forked torch/MuJoCo state), the same on Linux, macOS and Windows.
-    pool = ProcessPoolExecutor(max_workers=max_workers, mp_context=get_context("spawn"))
+    pool = ProcessPoolExecutor(
+        max_workers=max_workers, mp_context=get_context("spawn"), initializer=_watch_parent, initargs=(os.getpid(),)
+    )
     try:
-        futures: dict[Future, Job] = {pool.submit(_run_job_in_worker, job, os.getpid()): job for job in jobs}
+        futures: dict[Future, Job] = {pool.submit(_run_job_safely, job): job for job in jobs}
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=min(status_every, 5.0), return_when=FIRST_COMPLETED)
