@@ -1,8 +1,8 @@
 """How often does the KL sit under its free-nats floor? Per-step KL(posterior || prior) of saved models on their replay.
 
-With ``kl_form="plain"`` (the default) a step whose KL is under ``free_nats`` gives neither the prior nor the
+With ``kl_form="plain"`` (the authors' form) a step whose KL is under ``free_nats`` gives neither the prior nor the
 posterior any gradient, so the share of such steps is the share of the data the prior does not learn from; with
-``"balanced"`` only the posterior's regulariser is floored and the prior learns from every step. For each
+``"balanced"`` (the default) only the posterior's regulariser is floored and the prior learns from every step. For each
 checkpoint folder (``model.zip`` and ``replay_buffer.pkl``, as the grid and the ladder write them) it filters
 ``--batches`` replayed batches (seeded) and prints one JSON line: the mean and median per-step KL, the share of
 steps under the floor (``below_floor``) and the KL setting the model trained with.

@@ -16,7 +16,7 @@ R3          TadHalfCheetahFwdBack-v0                50k         task visible onl
 
 R4 (task inference in isolation) is the toy distribution of ``tests/test_tad_learning.py`` (``ToySpeedEnv``: the
 goal's sign and size show only in the reward), 1500 env steps with that test's preset (a small network and the
-balanced KL: under the default's 3 free nats the toy's prior barely trains), zero-shot on its test goals:
+balanced KL, named: under the plain KL's 3 free nats the toy's prior barely trains), zero-shot on its test goals:
 ``--rungs R4`` runs TAD-CE, Dreamer w/ r and Dreamer in this process (about a minute each) and appends one JSON line
 per (learner, seed) to ``<out>/R4/results.jsonl``; ``--rungs R4 --variants ...`` runs the named model-based variants
 instead, their overrides laid over the test's preset (to dissect what a default change does to task inference).
@@ -75,7 +75,7 @@ class Variant:
 # dreamer-pytorch's Gaussian collection noise, as SB3 action noise (rl_zoo3 builds a NormalActionNoise from these)
 _NOISE_03: Mapping[str, Any] = {"noise_type": "normal", "noise_std": 0.3}
 
-# the two KLs the ladder compared: dreamer-pytorch's / the authors' (the class default from f32e006) and DreamerV3's
+# the two KLs the ladder compared: dreamer-pytorch's / the authors' and DreamerV3's (the class default)
 _AUTHORS_KL: Mapping[str, Any] = {"kl_form": "plain", "free_nats": 3.0, "kl_scale": 0.5}
 _BALANCED_KL: Mapping[str, Any] = {"kl_form": "balanced", "free_nats": 1.0, "kl_scale": 1.0}
 
@@ -135,9 +135,9 @@ VARIANTS: dict[str, Variant] = {
     ),
     "tad_authors_kl": Variant(
         "tad", {"world_model_kwargs": dict(_AUTHORS_KL)},
-        note="the authors' KL (plain, 3 free nats) with our task weight 1 (the class default since it won the ladder)",
+        note="the authors' KL (plain, 3 free nats) with our task weight 1 (the class default at f32e006)",
     ),
-    # the KL of before the default moved to the authors' (checkpoints and runs of earlier commits)
+    # the class default's KL, named for runs beside the other
     "tad_balanced_kl": Variant(
         "tad", {"world_model_kwargs": dict(_BALANCED_KL)},
         note="DreamerV3's balanced KL (0.8 to the prior), 1 free nat on the posterior side, unit weight",
@@ -148,7 +148,7 @@ VARIANTS: dict[str, Variant] = {
     ),
     "dreamer_balanced_kl": Variant(
         "dreamer", {"world_model_kwargs": dict(_BALANCED_KL)},
-        note="Dreamer with the balanced KL of before",
+        note="Dreamer with DreamerV3's balanced KL (0.8 to the prior), 1 free nat on the posterior side, unit weight",
     ),
     "dreamer_authors_kl": Variant(
         "dreamer", {"world_model_kwargs": dict(_AUTHORS_KL)},

@@ -14,8 +14,8 @@ Defaults, chosen for a 2-core CPU and for one setting across the suite (per-step
 * sizes 128 deter / 32 stoch / 128 hidden (dreamer-pytorch: 200/30/200), batch 16 x 32, horizon 15 from 256
   random posterior states, one update per 5 env steps (costs: ``benchmarks/README.md``);
 * scale robustness from DreamerV3: symlog vector inputs, symlog reward and critic regression, percentile return
-  normalisation (5th-95th, EMA 0.99, ``max(1, S)``); from dreamer-pytorch and the authors' code, the plain KL with
-  3 free nats (at half weight: this loss halves reconstruction and reward instead), chosen on the learning ladder;
+  normalisation (5th-95th, EMA 0.99, ``max(1, S)``), KL balancing 0.8 with 1 free nat on the posterior side (chosen
+  on the learning ladder over the authors' plain KL with 3 free nats);
 * learning rates 6e-4 (world model, Dreamer), 2e-4 (actor), 3e-4 (critic), Adam eps 1e-5, clip 100;
 * the continue head sets imagined discounts only once a true termination has been stored (the suite's ids
   only truncate; an imperfect continue head would let negative-reward tasks "gain" from predicted endings);

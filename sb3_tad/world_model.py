@@ -71,22 +71,21 @@ class WorldModelLossConfig:
         with ``"balanced"`` of the term that regularises the posterior only (the prior's term is not floored)
     :param kl_balance: share of the KL that trains the prior (DreamerV2/V3 balancing, ``kl_form="balanced"``)
     :param kl_scale: KL weight
-    :param kl_form: ``"plain"``: ``max(KL, free_nats)`` into prior and posterior alike, dreamer-pytorch's and the
-        authors' form (they use 3 free nats, unit reconstruction and reward weights and a task weight of 0.1-0.5: with
-        this loss's 0.5-weighted reconstruction and reward terms, ``kl_scale=0.5`` gives their KL balance), or
-        ``"balanced"`` (DreamerV2/V3, above). The defaults (plain, 3 free nats, ``kl_scale=0.5``) were chosen on the
-        learning ladder over the balanced form with 1 free nat and unit scale (the README's table of defaults);
-        checkpoints keep the settings they were saved with. A model whose KL sits under 3 nats on nearly every step
-        (a small latent on a simple task) trains its prior on few steps under the plain form: there the balanced form
-        with 1 free nat learns where the plain does not (``benchmarks/kl_floor.py`` measures the share)
+    :param kl_form: ``"balanced"`` (DreamerV2/V3, above) or ``"plain"``: ``max(KL, free_nats)`` into prior and
+        posterior alike, dreamer-pytorch's and the authors' form (they use 3 free nats, unit reconstruction and reward
+        weights and a task weight of 0.1-0.5: with this loss's 0.5-weighted reconstruction and reward terms,
+        ``kl_scale=0.5`` gives their KL balance). The defaults (balanced, 1 free nat, unit scale) were chosen on the
+        learning ladder over the authors' plain form (the README's table of defaults); checkpoints keep the settings
+        they were saved with. Under the plain form a step whose KL sits under the floor trains neither prior nor
+        posterior (``benchmarks/kl_floor.py`` measures the share)
     :param reward_scale: weight of the reward head's term
     :param continue_scale: weight of the continue head's term
     """
 
-    free_nats: float = 3.0
+    free_nats: float = 1.0
     kl_balance: float = 0.8
-    kl_scale: float = 0.5
-    kl_form: str = "plain"
+    kl_scale: float = 1.0
+    kl_form: str = "balanced"
     reward_scale: float = 1.0
     continue_scale: float = 1.0
 
@@ -369,9 +368,8 @@ class WorldModel(nn.Module):
         qm, qs = states.prior_mean, states.prior_std
         kl_prior = gaussian_kl(pm.detach(), ps.detach(), qm, qs)  # trains the prior
         kl_post = gaussian_kl(pm, ps, qm.detach(), qs.detach())  # regularises the posterior
-        # "balanced" floors only the posterior's regulariser, so the prior keeps training while the posterior holds
-        # under `free_nats` of information; "plain" (the default, dreamer-pytorch's) floors both, which the
-        # ladder preferred (the README's table of defaults).
+        # "balanced" (the default) floors only the posterior's regulariser, so the prior keeps training while the
+        # posterior holds under `free_nats` of information; "plain" (dreamer-pytorch's) floors both.
         if cfg.kl_form == "plain":
             kl_loss = gaussian_kl(pm, ps, qm, qs).clamp(min=cfg.free_nats).mean()
         else:  # "balanced" (the config admits no other)

@@ -201,14 +201,18 @@ def test_a_checkpoint_saved_with_partial_behaviour_settings_keeps_the_entropy_ru
     assert loaded.policy.behavior.log_entropy_coef is None
 
 
-def test_a_checkpoint_saved_with_partial_loss_settings_keeps_the_kl_it_trained_with(tmp_path):
-    """The KL default has changed since checkpoints held only the settings their user named (plain, 3 free nats at
-    half weight, from the balanced KL with 1 free nat): what such a checkpoint does not name is the KL of then."""
+def test_a_checkpoint_saved_with_partial_loss_settings_keeps_the_kl_it_trained_with(tmp_path, monkeypatch):
+    """Checkpoints that held only the settings their user named trained with the balanced KL with 1 free nat: what
+    such a checkpoint does not name is the KL of then, whatever today's defaults; one that saved every setting keeps
+    its own."""
+    import dataclasses
     import zipfile
 
-    assert TAD("MultiInputPolicy", ToySpeedEnv(), **TINY).policy.world_model.loss_config.kl_form == "plain"
+    from sb3_tad.world_model import WorldModelLossConfig
+
     m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
     m.save(tmp_path / "new.zip")
+    saved = m.policy.world_model.loss_config
     with zipfile.ZipFile(tmp_path / "new.zip") as src:
         members = {name: src.read(name) for name in src.namelist()}
     data = save_util.json_to_data(members["data"].decode())
@@ -217,10 +221,15 @@ def test_a_checkpoint_saved_with_partial_loss_settings_keeps_the_kl_it_trained_w
     with zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
         for name, raw in members.items():
             dst.writestr(name, raw)
+    # today's defaults move to a KL neither checkpoint trained with
+    names = [f.name for f in dataclasses.fields(WorldModelLossConfig) if f.default is not dataclasses.MISSING]
+    defaults = list(WorldModelLossConfig.__init__.__defaults__)
+    for field, value in (("kl_form", "plain"), ("free_nats", 2.5), ("kl_scale", 0.25)):
+        defaults[names.index(field)] = value
+    monkeypatch.setattr(WorldModelLossConfig.__init__, "__defaults__", tuple(defaults))
     loss = TAD.load(tmp_path / "old.zip", env=ToySpeedEnv()).policy.world_model.loss_config
     assert (loss.kl_form, loss.free_nats, loss.kl_scale, loss.kl_balance, loss.reward_scale) == ("balanced", 1.0, 1.0, 0.8, 2.0)
-    # a checkpoint of today saves every setting: it keeps the plain KL
-    assert TAD.load(tmp_path / "new.zip", env=ToySpeedEnv()).policy.world_model.loss_config.kl_form == "plain"
+    assert TAD.load(tmp_path / "new.zip", env=ToySpeedEnv()).policy.world_model.loss_config == saved
 
 
 def test_checkpoints_with_the_flat_settings_load_them_grouped(tmp_path):

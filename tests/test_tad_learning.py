@@ -16,9 +16,10 @@ from tests.toy_envs import ToySpeedEnv
 from sb3_tad import TAD, Dreamer
 from tad_envs.wrappers import RewardObservationWrapper
 
-# Under the default KL's 3 free nats nearly all of this small model's steps sit under the floor, where the plain KL
-# trains neither side, and its imagination (which rolls the prior) does not find the task; DreamerV3's balanced form
-# (1 free nat) trains the prior on every step (ladder R4, benchmarks/results/ladder/README.md).
+# The class default's KL, named: under the authors' plain KL with 3 free nats nearly all of this small model's steps
+# sit under the floor, where it trains neither side, and its imagination (which rolls the prior) does not find the
+# task; DreamerV3's balanced form (1 free nat) trains the prior on every step (ladder R4,
+# benchmarks/results/ladder/README.md).
 TOY_KL = dict(kl_form="balanced", free_nats=1.0, kl_scale=1.0)
 
 LEARN = dict(
