@@ -11,9 +11,8 @@ Two layouts changed since the first checkpoints:
 
 Checkpoints now save every loss and behaviour setting resolved, so later changes of a default need nothing here.
 Those saved before hold only the settings their user named: :data:`LEGACY_BEHAVIOR_DEFAULTS` and
-:data:`LEGACY_WORLD_MODEL_DEFAULTS` fill the others with the defaults they trained with where those have changed
-since or may change (the fixed entropy weight of before the learned one; the balanced KL, which the plain KL
-replaced as the default for a while).
+:data:`LEGACY_WORLD_MODEL_DEFAULTS` fill the others with the defaults they trained with (the fixed entropy weight of
+before the learned one; the balanced KL with 1 free nat), so that no later change of a default changes them.
 """
 
 from __future__ import annotations

@@ -198,8 +198,8 @@ def test_kl_floor_counts_the_steps_under_the_free_nats(tmp_path: Path, capsys) -
 
     rows = []
     for free_nats in (1e3, 0.0):
-        model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, world_model_kwargs={"free_nats": free_nats, "kl_form": "plain"},
-                    **TINY_TAD)
+        wm_kwargs = {"free_nats": free_nats, "kl_form": "plain"}  # the form whose floor stops all gradient
+        model = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, world_model_kwargs=wm_kwargs, **TINY_TAD)
         model.learn(120)
         folder = tmp_path / f"fn{free_nats}"
         model.save(folder / "model")
