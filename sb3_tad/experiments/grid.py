@@ -174,6 +174,11 @@ def _terminate_workers(pool: ProcessPoolExecutor) -> None:
         process.terminate()
     for process in processes:
         process.join(timeout=10)
+    # Let the pool's manager thread finish closing its wake-up pipe before the interpreter exits: at exit,
+    # concurrent.futures wakes every manager thread, and a write racing the close prints a traceback.
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(timeout=10)
 
 
 def _run_ray(
