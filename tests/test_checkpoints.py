@@ -21,6 +21,17 @@ def model():
     return m
 
 
+def _move_defaults(monkeypatch, cls, **values) -> None:
+    """Change the defaults of the settings dataclass ``cls`` for this test (a later release's defaults)."""
+    import dataclasses
+
+    names = [f.name for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING]
+    defaults = list(cls.__init__.__defaults__)
+    for field, value in values.items():
+        defaults[names.index(field)] = value
+    monkeypatch.setattr(cls.__init__, "__defaults__", tuple(defaults))
+
+
 def _params(m):
     return {k: v.detach().clone() for k, v in m.policy.state_dict().items()}
 
@@ -148,19 +159,14 @@ def test_checkpoints_from_before_the_behavior_module_load(tmp_path):
 
 def test_a_checkpoint_keeps_its_settings_when_the_defaults_change(tmp_path, monkeypatch):
     """Every setting of the loss and behaviour groups is saved resolved, not only the ones a user named."""
-    import dataclasses
-
     from sb3_tad.behavior import BehaviorConfig
     from sb3_tad.world_model import WorldModelLossConfig
 
     m = TAD("MultiInputPolicy", ToySpeedEnv(), seed=0, **TINY)
     m.save(tmp_path / "model.zip")
     saved_behavior, saved_loss = m.policy.behavior.config, m.policy.world_model.loss_config
-    for cls, field, value in ((BehaviorConfig, "actor_entropy", "auto_0.5"), (WorldModelLossConfig, "free_nats", 2.5)):
-        names = [f.name for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING]
-        defaults = list(cls.__init__.__defaults__)
-        defaults[names.index(field)] = value
-        monkeypatch.setattr(cls.__init__, "__defaults__", tuple(defaults))
+    _move_defaults(monkeypatch, BehaviorConfig, actor_entropy="auto_0.5")
+    _move_defaults(monkeypatch, WorldModelLossConfig, free_nats=2.5)
     assert BehaviorConfig().actor_entropy == "auto_0.5" and WorldModelLossConfig().free_nats == 2.5  # new defaults
     loaded = TAD.load(tmp_path / "model.zip", env=ToySpeedEnv())
     assert loaded.policy.behavior.config == saved_behavior and loaded.policy.world_model.loss_config == saved_loss
@@ -205,7 +211,6 @@ def test_a_checkpoint_saved_with_partial_loss_settings_keeps_the_kl_it_trained_w
     """Checkpoints that held only the settings their user named trained with the balanced KL with 1 free nat: what
     such a checkpoint does not name is the KL of then, whatever today's defaults; one that saved every setting keeps
     its own."""
-    import dataclasses
     import zipfile
 
     from sb3_tad.world_model import WorldModelLossConfig
@@ -221,12 +226,7 @@ def test_a_checkpoint_saved_with_partial_loss_settings_keeps_the_kl_it_trained_w
     with zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
         for name, raw in members.items():
             dst.writestr(name, raw)
-    # today's defaults move to a KL neither checkpoint trained with
-    names = [f.name for f in dataclasses.fields(WorldModelLossConfig) if f.default is not dataclasses.MISSING]
-    defaults = list(WorldModelLossConfig.__init__.__defaults__)
-    for field, value in (("kl_form", "plain"), ("free_nats", 2.5), ("kl_scale", 0.25)):
-        defaults[names.index(field)] = value
-    monkeypatch.setattr(WorldModelLossConfig.__init__, "__defaults__", tuple(defaults))
+    _move_defaults(monkeypatch, WorldModelLossConfig, kl_form="plain", free_nats=2.5, kl_scale=0.25)  # neither's KL
     loss = TAD.load(tmp_path / "old.zip", env=ToySpeedEnv()).policy.world_model.loss_config
     assert (loss.kl_form, loss.free_nats, loss.kl_scale, loss.kl_balance, loss.reward_scale) == ("balanced", 1.0, 1.0, 0.8, 2.0)
     assert TAD.load(tmp_path / "new.zip", env=ToySpeedEnv()).policy.world_model.loss_config == saved
