@@ -7,9 +7,8 @@
 # on the planned action (PlaNet's); `noise_type`/`noise_std` (rl_zoo3's keys) replace it.
 # Budgets: dreamer.yml's short ones; where the results grids give the actors 3e5-5e5 steps, PlaNet keeps its
 # CPU budget (a grid without -n trains each algorithm for its own). Planning costs far more per env step than an
-# actor (preset: ~0.1 s per predict at the DMC sizes, 1 thread, load ~2.4; PlaNet's planner: ~0.63 s), so a
-# 3e4-step run trains in ~0.8 h and ends with the harness's evaluations within about two hours on this project's
-# 2-core CPU (README "CPU speed", `python -m benchmarks.planet_predict`).
+# actor; the budgets are sized so that a run with the harness's evaluations ends within about two hours on this
+# project's 2-core CPU (the measured costs: README "CPU speed", `python -m benchmarks.planet_predict`).
 # `.dmc` / `.mujoco` are YAML anchors (rl_zoo3 reads only env-id keys): each id merges one
 # with `<<:` and overrides what differs. State observations; for pixels add
 # `--env-kwargs obs_type:"'pixels'"` (DMC ids); the encoder follows the observation space.
