@@ -96,6 +96,24 @@ def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
     assert [p.name for p in written] == ["latents_tad.png"] and _is_png(written[0])  # Pendulum: no speed figure
 
 
+def test_job_stopped_after_its_step_0_checkpoint_does_not_evaluate_step_0_again(tmp_path, monkeypatch):
+    job = jobs.Job("tad", 0, ENV_ID, 40, str(tmp_path), eval_freq=20, eval_episodes=1, final_episodes=1,
+                   hyperparams=TINY["tad"], env_kwargs=EPISODE)
+    checkpoint = jobs.TaskCurveCallback.checkpoint
+
+    def stop_after_the_first(callback):
+        checkpoint(callback)
+        raise KeyboardInterrupt  # the process ends right after writing ckpt_0 (a session's end)
+
+    monkeypatch.setattr(jobs.TaskCurveCallback, "checkpoint", stop_after_the_first)
+    with pytest.raises(KeyboardInterrupt):
+        jobs.run_job(job)
+    monkeypatch.undo()
+    assert json.loads((job.dir / "checkpoint.json").read_text())["timesteps"] == 0
+    resumed = jobs.run_job(job)
+    assert resumed["resumed_from"] == 0 and [p["timesteps"] for p in resumed["curve"]] == [0, 20, 40]
+
+
 def test_failed_job_is_reported_not_fatal(tmp_path):
     bad = {"sac": {"learning_starts": 20, "buffer_size": 500, "not_an_argument": 1}}
     summary = grid.run_grid(["sac"], [0], ENV_ID, 20, tmp_path, max_workers=1, hyperparams=bad, eval_freq=20,

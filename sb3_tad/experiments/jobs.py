@@ -139,8 +139,9 @@ class TaskCurveCallback(BaseCallback):
         self._next_progress = steps
 
     def _on_training_start(self) -> None:
-        if self.model.num_timesteps == 0:
-            self.evaluate_and_checkpoint()  # the untrained point starts the curve
+        # The untrained point starts the curve; a job resumed from its step-0 checkpoint already has it.
+        if self.model.num_timesteps == 0 and not _read_curve(self.curve_path):
+            self.evaluate_and_checkpoint()
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next_progress:
