@@ -118,7 +118,10 @@ def main(argv: list[str] | None = None) -> None:
         load = os.getloadavg()
     except OSError:
         load = None
-    result = {"threads": th.get_num_threads(), "torch": th.__version__, "loadavg": load, "rows": rows}
+    from sb3_tad.experiments.trained import machine
+
+    # the CPU changes these costs several-fold between machines: say which one measured them
+    result = {"threads": th.get_num_threads(), "torch": th.__version__, "machine": machine(), "loadavg": load, "rows": rows}
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=1))

@@ -261,6 +261,8 @@ def test_predict_cost_benchmark_writes_its_rows(tmp_path):
     out = tmp_path / "planet_predict.json"
     planet_predict.main(["--env", "TadHalfCheetahFwdBack-v0", "--presets", "zoo", "--steps", "2", "--warmup", "0",
                          "--updates", "1", "--out", str(out)])  # fmt: skip
-    (row,) = json.loads(out.read_text())["rows"]
+    result = json.loads(out.read_text())
+    assert result["machine"]["cpu"] and result["machine"]["cpu_capability"]  # which machine measured it
+    (row,) = result["rows"]
     assert row["planner"] == {"horizon": 12, "iterations": 5, "candidates": 300, "top_k": 30}
     assert row["predict_s"] > 0 and row["update_s"] > 0 and row["zoo_run_hours_estimate"] > 0
