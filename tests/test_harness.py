@@ -245,6 +245,30 @@ def test_a_stopped_grid_leaves_no_job_training(tmp_path, sig):
         assert done.returncode == 130 and "checkpoints are kept" in done.stdout and "Traceback" not in done.stderr
 
 
+@pytest.mark.skipif(sys.version_info >= (3, 14), reason="Python 3.14's pool.terminate_workers() does this itself")
+def test_stopped_pool_has_closed_its_wake_up_pipe_before_returning(monkeypatch):
+    """After ``_terminate_workers`` the pool's manager thread has finished (and closed its wake-up pipe), so the
+    interpreter's exit-time wake-up cannot race the close and print a traceback. The manager's clean-up is slowed
+    here so that returning before it ends would show."""
+    import concurrent.futures.process as cf_process
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    original = cf_process._ExecutorManagerThread.join_executor_internals
+
+    def slow_join(self):
+        time.sleep(1.0)
+        original(self)
+
+    monkeypatch.setattr(cf_process._ExecutorManagerThread, "join_executor_internals", slow_join)
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn"))
+    pool.submit(time.sleep, 60)
+    manager = pool._executor_manager_thread
+    assert manager is not None and manager.is_alive()
+    grid._terminate_workers(pool)
+    assert not manager.is_alive() and manager.thread_wakeup._closed
+
+
 def test_threads_flag_is_checked(capsys):
     with pytest.raises(SystemExit):
         grid.main(["--env", ENV_ID, "--algos", "sac", "-n", "10", "--out", "out", "--threads", "0"])

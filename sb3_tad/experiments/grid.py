@@ -169,16 +169,17 @@ def _terminate_workers(pool: ProcessPoolExecutor) -> None:
         pool.terminate_workers()
         return
     processes = list(getattr(pool, "_processes", {}).values())
+    # Taken before shutdown(), which forgets it. The manager thread must finish closing its wake-up pipe before the
+    # interpreter exits: at exit, concurrent.futures wakes every manager thread, and a write racing the close prints
+    # a traceback.
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.terminate()
     for process in processes:
         process.join(timeout=10)
-    # Let the pool's manager thread finish closing its wake-up pipe before the interpreter exits: at exit,
-    # concurrent.futures wakes every manager thread, and a write racing the close prints a traceback.
-    manager = getattr(pool, "_executor_manager_thread", None)
     if manager is not None:
-        manager.join(timeout=10)
+        manager.join(timeout=30)
 
 
 def _run_ray(
