@@ -18,6 +18,7 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3 import SAC
 from tests.test_evaluation import TEST_SPEEDS, PixelPointSpeedEnv, PointSpeedEnv  # the toy task distribution
 
+import sb3_tad
 from sb3_tad.experiments import grid, jobs, plots, report, zoo
 
 ENV_ID = "TadPendulumAngle-v0"
@@ -83,8 +84,19 @@ def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
     (job.dir / "result.json").unlink()
     with open(job.dir / "curve.jsonl", "a") as f:
         f.write(json.dumps({"timesteps": 50, "train": 0.0, "test": 0.0}) + "\n")
+    (job.dir / "progress.json").write_text(json.dumps({"timesteps": 50, "total": 40}))  # the stopped run's last count
     longer = dataclasses.replace(job, n_timesteps=80)
-    second = jobs.run_job(longer)
+    progress_at_start = []
+    learn = sb3_tad.TAD.learn
+
+    def record_progress(model, *args, **kwargs):
+        progress_at_start.append(json.loads((job.dir / "progress.json").read_text()))
+        return learn(model, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sb3_tad.TAD, "learn", record_progress)
+        second = jobs.run_job(longer)
+    assert progress_at_start == [{"timesteps": 40, "total": 80}]  # where this run starts, not where the last stopped
     assert second["resumed_from"] == 40 and second["timesteps"] == 80
     assert [p["timesteps"] for p in second["curve"]] == [0, 20, 40, 60, 80]
     # The clock goes on from the checkpoint's seconds: curve times keep rising and train_seconds counts both runs.

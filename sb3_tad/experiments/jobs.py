@@ -320,6 +320,8 @@ def _run_job(job: Job) -> dict[str, Any]:
         curve_path.write_text("".join(json.dumps(p) + "\n" for p in points))
     elif curve_path.exists():
         curve_path.unlink()
+    # The stopped process's count ran past its checkpoint; the status line shows where this one starts.
+    atomic_write_json(job.dir / "progress.json", {"timesteps": resumed_from, "total": job.n_timesteps})
 
     overrides = dict(job.hyperparams)
     if trained_agent:
