@@ -12,6 +12,8 @@
     - 0.0006
   - - learning_starts
     - 2500
+  - - monitor_kwargs
+    - override_existing: false
   - - n_timesteps
     - 30000.0
   - - planner_kwargs
