@@ -103,6 +103,11 @@ def _read_curve(path: Path) -> list[dict[str, Any]]:
     return points
 
 
+def write_progress(job: Job, timesteps: int) -> None:
+    """``progress.json``, read by the grid's status line: the job's env steps so far and its budget."""
+    atomic_write_json(job.dir / "progress.json", {"timesteps": int(timesteps), "total": job.n_timesteps})
+
+
 class TaskCurveCallback(BaseCallback):
     """Every ``eval_freq`` env steps: evaluate on train and test, append to ``curve.jsonl``, checkpoint.
 
@@ -153,7 +158,7 @@ class TaskCurveCallback(BaseCallback):
         return True
 
     def _write_progress(self) -> None:
-        atomic_write_json(self.job.dir / "progress.json", {"timesteps": int(self.model.num_timesteps), "total": self.job.n_timesteps})
+        write_progress(self.job, self.model.num_timesteps)
 
     def _eval_env(self, split: str, n_episodes: int) -> Any:
         """The split's evaluation VecEnv, built once (MuJoCo / dm_control envs are slow to build)."""
@@ -321,7 +326,7 @@ def _run_job(job: Job) -> dict[str, Any]:
     elif curve_path.exists():
         curve_path.unlink()
     # The stopped process's count ran past its checkpoint; the status line shows where this one starts.
-    atomic_write_json(job.dir / "progress.json", {"timesteps": resumed_from, "total": job.n_timesteps})
+    write_progress(job, resumed_from)
 
     overrides = dict(job.hyperparams)
     if trained_agent:
