@@ -126,6 +126,38 @@ def test_job_stopped_after_its_step_0_checkpoint_does_not_evaluate_step_0_again(
     assert resumed["resumed_from"] == 0 and [p["timesteps"] for p in resumed["curve"]] == [0, 20, 40]
 
 
+def test_job_checkpoints_by_wall_time_between_evaluations_and_resumes_there(tmp_path, monkeypatch):
+    # One evaluation round (steps 0 and 40) and a checkpoint whenever any time has passed: the process is
+    # stopped right after the first checkpoint that is not an evaluation's (a session's end in a slow run).
+    job = jobs.Job("tad", 0, ENV_ID, 40, str(tmp_path), eval_freq=40, eval_episodes=1, final_episodes=1,
+                   hyperparams=TINY["tad"], env_kwargs=EPISODE, checkpoint_seconds=1e-6)
+    checkpoint = jobs.TaskCurveCallback.checkpoint
+
+    def stop_after_a_timed_one(callback):
+        checkpoint(callback)
+        if callback.model.num_timesteps > 0:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(jobs.TaskCurveCallback, "checkpoint", stop_after_a_timed_one)
+    with pytest.raises(KeyboardInterrupt):
+        jobs.run_job(job)
+    monkeypatch.undo()
+    stopped_at = json.loads((job.dir / "checkpoint.json").read_text())
+    assert 0 < stopped_at["timesteps"] < 40 and stopped_at["curve_points"] == 1  # after step 0's evaluation only
+    resumed = dataclasses.replace(job, checkpoint_seconds=None)  # at evaluations only: the rest runs as before
+    result = jobs.run_job(resumed)
+    assert result["resumed_from"] == stopped_at["timesteps"] and result["timesteps"] == 40
+    assert [p["timesteps"] for p in result["curve"]] == [0, 40]
+
+
+def test_checkpoint_interval_is_checked(capsys):
+    with pytest.raises(ValueError, match="checkpoint_seconds must be > 0"):
+        jobs.Job("tad", 0, ENV_ID, 40, "out", checkpoint_seconds=0)
+    with pytest.raises(SystemExit):
+        grid.main(["--env", ENV_ID, "--algos", "sac", "-n", "10", "--out", "out", "--checkpoint-minutes", "-1"])
+    assert "--checkpoint-minutes must be >= 0" in capsys.readouterr().err
+
+
 def test_failed_job_is_reported_not_fatal(tmp_path):
     bad = {"sac": {"learning_starts": 20, "buffer_size": 500, "not_an_argument": 1}}
     summary = grid.run_grid(["sac"], [0], ENV_ID, 20, tmp_path, max_workers=1, hyperparams=bad, eval_freq=20,

@@ -346,6 +346,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--threads", type=int, default=None, help="torch threads per job (default: CPUs / workers)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--no-replay-checkpoint", action="store_true", help="do not checkpoint replay buffers")
+    parser.add_argument(
+        "--checkpoint-minutes", type=float, default=30.0,
+        help="also checkpoint a job when this many minutes have passed since its last checkpoint (0: at evaluations only)",
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip the speed / latent figures")
     parser.add_argument(
         "--report-only", action="store_true",
@@ -356,6 +360,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.threads is not None and args.threads < 1:
         parser.error(f"--threads must be >= 1, got {args.threads}")
     thread_kwargs = {} if args.threads is None else {"threads": args.threads}
+    if args.checkpoint_minutes < 0:
+        parser.error(f"--checkpoint-minutes must be >= 0 (0: at evaluations only), got {args.checkpoint_minutes}")
     interrupt_on_sigterm()
     try:
         summary = run_grid(
@@ -365,7 +371,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             figures=not args.no_figures, report_only=args.report_only,
             eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, final_episodes=args.final_episodes,
             few_shot_episodes=args.few_shot, env_kwargs=env_kwargs, gym_packages=tuple(args.gym_packages),
-            device=args.device, checkpoint_replay_buffer=not args.no_replay_checkpoint, **thread_kwargs,
+            device=args.device, checkpoint_replay_buffer=not args.no_replay_checkpoint,
+            checkpoint_seconds=args.checkpoint_minutes * 60 or None, **thread_kwargs,
         )  # fmt: skip
     except KeyboardInterrupt:
         raise SystemExit(130) from None  # the loop has said where the checkpoints are; no traceback

@@ -4,7 +4,9 @@ per split as it goes (:mod:`sb3_tad.experiments.grid` runs many).
 Each job builds its model from ``zoo_configs/<algo>.yml`` (wrappers, normalisation, schedules, ``policy_kwargs``),
 trains for the budget and, every ``eval_freq`` env steps, evaluates zero-shot on the train *and* test splits
 (:func:`sb3_tad.experiments.evaluation.evaluate_task_distribution`), appends the point to its learning curve and
-checkpoints (model, replay buffer, ``VecNormalize``) so an interrupted run resumes where it stopped. Layout::
+checkpoints (model, replay buffer, ``VecNormalize``) so an interrupted run resumes where it stopped; a job with
+``checkpoint_seconds`` also checkpoints when that much wall time has passed since its last one (a slow run, planning
+or pixels, then loses at most that much when it is stopped). Layout::
 
     jobs/<algo>_s<seed>/curve.jsonl        one line per evaluation (appended as it goes)
     jobs/<algo>_s<seed>/checkpoint.json    the latest complete checkpoint (written atomically)
@@ -59,6 +61,8 @@ class Job:
     :param device: torch device
     :param checkpoint_replay_buffer: checkpoint the replay buffer of off-policy algorithms too (a resumed
         run then continues with its data; SB3 buffers pickle their full allocated size, large for pixels)
+    :param checkpoint_seconds: also checkpoint between evaluations once this many wall seconds have passed since
+        the last checkpoint (None: at evaluations only)
     """
 
     algo: str
@@ -77,6 +81,11 @@ class Job:
     threads: int = 1
     device: str = "cpu"
     checkpoint_replay_buffer: bool = True
+    checkpoint_seconds: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.checkpoint_seconds is not None and not self.checkpoint_seconds > 0:
+            raise ValueError(f"checkpoint_seconds must be > 0 (or None: at evaluations only), got {self.checkpoint_seconds}")
 
     @property
     def name(self) -> str:
@@ -134,6 +143,8 @@ class TaskCurveCallback(BaseCallback):
         # A resumed job's clock starts at the seconds its checkpoint had run, so curve times and train_seconds
         # count the whole run (what a stopped process did after its last checkpoint is redone, not counted).
         self._t0 = time.time() - elapsed
+        self._last_checkpoint = time.time()
+        self._checkpointed_at = -1  # env steps of this process's last checkpoint
         self._eval_envs: dict[tuple[str, int], Any] = {}
 
     def _init_callback(self) -> None:
@@ -156,6 +167,14 @@ class TaskCurveCallback(BaseCallback):
             self.evaluate_and_checkpoint()
             self._next_eval += self.job.eval_freq
         return True
+
+    def _on_rollout_end(self) -> None:
+        # At a rollout's end, not mid-rollout: the resumed run then collects in the same chunks (train_freq,
+        # n_steps) and ends at the budget, not past it.
+        timed = self.job.checkpoint_seconds
+        due = timed is not None and time.time() - self._last_checkpoint >= timed
+        if due and self.model.num_timesteps != self._checkpointed_at:
+            self.checkpoint()
 
     def _write_progress(self) -> None:
         write_progress(self.job, self.model.num_timesteps)
@@ -248,6 +267,8 @@ class TaskCurveCallback(BaseCallback):
                                     "wall_seconds": self.elapsed_s})
         if previous and previous != name:
             shutil.rmtree(self.job.dir / previous, ignore_errors=True)
+        self._last_checkpoint = time.time()
+        self._checkpointed_at = int(self.model.num_timesteps)
 
 
 def _zoo_args(job: Job, trained_agent: str, conf_file: str) -> argparse.Namespace:
