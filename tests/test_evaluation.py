@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from sb3_tad.experiments.evaluation import SplitResult, evaluate_splits, evaluate_task_distribution, format_results, main
+from sb3_tad.experiments.evaluation import (
+    SplitResult,
+    default_n_envs,
+    evaluate_splits,
+    evaluate_task_distribution,
+    format_results,
+    main,
+)
 from tad_envs.core import Task, TaskDistribution, TaskDistributionEnv
 from tad_envs.wrappers import REWARD_KEY
 
@@ -152,6 +159,17 @@ def test_batches_of_envs_give_the_same_numbers_as_one_env():
     three = evaluate_task_distribution(model, toy_test, split="test", n_episodes=2, few_shot_episodes=1, n_envs=3)
     for a, b in zip(one.tasks, three.tasks):
         np.testing.assert_allclose(a.returns, b.returns, atol=1e-6)
+
+
+def test_trials_are_spread_evenly_over_the_fewest_waves_of_envs():
+    assert [default_n_envs(n) for n in (1, 10, 16, 17, 20, 30, 40)] == [1, 10, 16, 9, 10, 15, 14]
+    # 5 train tasks x 4 trials: two waves of 10 envs (16 then 4 would plan 32 episodes for 20)
+    model = ScriptedModel(0.05)
+    result = evaluate_task_distribution(model, toy_train, split="train", n_episodes=4)
+    assert [o.shape[0] for o in model.seen_obs] == [10] * (2 * STEPS)
+    expected = [STEPS * reward(0.05, v) for v in TRAIN_SPEEDS]
+    for task, ret in zip(result.tasks, expected):
+        np.testing.assert_allclose(task.zero_shot, [ret] * 4, atol=1e-4)
 
 
 def test_the_policy_sees_observations_only_and_the_reward_through_the_wrapper():

@@ -166,6 +166,19 @@ def _needs_transpose(env_space: spaces.Space, model_space: spaces.Space) -> bool
 
 
 # ----------------------------------------------------------------------------- evaluation
+#: most envs an evaluation steps together by default
+MAX_EVAL_ENVS = 16
+
+
+def default_n_envs(n_trials: int, most: int = MAX_EVAL_ENVS) -> int:
+    """Envs to step ``n_trials`` trials together: the fewest waves of at most ``most`` envs, trials spread evenly
+    over them (20 trials: 2 waves of 10, not 16 then 4, whose second wave would step 12 envs for nothing)."""
+    if n_trials < 1 or most < 1:
+        raise ValueError(f"n_trials and most must be >= 1, got {n_trials} and {most}")
+    waves = -(-n_trials // most)
+    return -(-n_trials // waves)
+
+
 def evaluate_task_distribution(
     model: BaseAlgorithm,
     env: EnvSpec | VecEnv,
@@ -193,8 +206,8 @@ def evaluate_task_distribution(
     :param seed: seeds the envs (physics and initial states; trial ``i`` uses ``seed + i``) and the
         policy's action sampling; the caller's global torch / numpy random state is left untouched
     :param tasks: task indices to evaluate (default: all tasks of the split)
-    :param n_envs: envs stepped together (default: one per trial, at most 16); more envs batch the
-        policy's forward passes
+    :param n_envs: envs stepped together (default: :func:`default_n_envs`, one per trial in waves of at most
+        16); more envs batch the policy's forward passes
     :param env_kwargs: extra ``gymnasium.make`` kwargs for an env id
     :param wrapper_class: wrapper applied to each env (the training run's ``env_wrapper``)
     :param vec_normalize: the training run's ``VecNormalize`` statistics
@@ -233,7 +246,7 @@ def evaluate_task_distribution(
             distribution.task(split, k)  # raises a clear error for a bad index
     slots = [(k, trial) for k in task_ids for trial in range(n_episodes)]
     if vec_env is None:
-        n = min(len(slots), 16) if n_envs is None else int(n_envs)
+        n = default_n_envs(len(slots)) if n_envs is None else int(n_envs)
         vec_env = make_eval_env(env, split, model.observation_space, n, env_kwargs, wrapper_class, vec_normalize)  # type: ignore[arg-type]
 
     per_trial = 1 + few_shot_episodes

@@ -183,13 +183,13 @@ class TaskCurveCallback(BaseCallback):
         """The split's evaluation VecEnv, built once (MuJoCo / dm_control envs are slow to build)."""
         from stable_baselines3.common.vec_env import VecNormalize
 
-        from sb3_tad.experiments.evaluation import make_eval_env
+        from sb3_tad.experiments.evaluation import default_n_envs, make_eval_env
 
         key = (split, n_episodes)
         if key not in self._eval_envs:
             n_tasks = len(self.model.get_env().get_attr("task_distribution", indices=[0])[0].tasks(split))
             self._eval_envs[key] = make_eval_env(
-                self.job.env_id, split, self.model.observation_space, min(16, n_tasks * n_episodes),
+                self.job.env_id, split, self.model.observation_space, default_n_envs(n_tasks * n_episodes),
                 self.job.env_kwargs, vec_normalize=self.model.get_vec_normalize_env(), **self.eval_kwargs,
             )
         env = self._eval_envs[key]

@@ -236,7 +236,7 @@ def export_agent(
         "train_seconds": float(run["train_seconds"]),
         "resumed_from": int(run.get("resumed_from", 0)),
         "results": {split: _split_numbers(run["final"][split]) for split in ("train", "test")},
-        # sb3_tad.experiments.jobs evaluates at 10_000 + seed, in min(16, n_tasks x n_episodes) envs
+        # sb3_tad.experiments.jobs evaluates at 10_000 + seed, in default_n_envs(n_tasks x n_episodes) envs
         "evaluation": {"n_episodes": int(job["final_episodes"]), "seed": 10_000 + seed, "deterministic": True},
         "checkpoint": str(checkpoint).replace(str(Path.home()), "$HOME"),
         **({"note": note} if note else {}),
