@@ -22,8 +22,8 @@ action of the best plan. In the TAD paper it is the "reward-blind history policy
 * **Randomness**: the planner draws from its own ``torch.Generator`` (seeded from ``seed``; see
   :meth:`PlanetPolicy.seed_planner`), never from torch's global stream. ``predict(..., deterministic=True)`` filters
   with the posterior mean and plans with a generator seeded afresh from that seed at every call, so the plan is a
-  function of the observation and the state (evaluations are reproducible, and a loaded model plans what the saved
-  one planned); ``deterministic=False`` (collection) samples the posterior and draws from the running generator.
+  function of the observation and the state, not of the other envs planned beside it (evaluations are reproducible
+  whatever their number of envs, and a loaded model plans what the saved one planned); ``deterministic=False`` (collection) samples the posterior and draws from the running generator.
 
 Planning costs far more per env step than an actor (``benchmarks/planet_predict.py``; numbers in the README's
 "CPU speed" section).
@@ -95,6 +95,9 @@ def cem_plan(
 
     Every iteration scores all ``n x candidates`` sequences in one prior rollout of ``world_model.imagine`` (its
     ``rewards[1:]``, the rewards of the imagined steps, summed over the horizon); elites are chosen per start state.
+    The iteration's random draws (the candidates' noise, the prior samples) are the same for every start state, so
+    each start state is planned as it would be alone: an evaluation's plans do not depend on how many envs it
+    steps together.
 
     :param world_model: a :class:`sb3_tad.world_model.WorldModel` (anything with ``rssm.stoch_size`` and ``imagine``)
     :param deter: ``(n, deter_size)`` filtered start states
@@ -116,10 +119,12 @@ def cem_plan(
     mean = deter.new_zeros(n, 1, horizon, action_dim)
     std = deter.new_ones(n, 1, horizon, action_dim)
     for _ in range(settings.iterations):
-        eps = th.randn(n, n_cand, horizon, action_dim, device=device, generator=generator)
+        # One draw per iteration, shared by the start states: a row's plan does not depend on the rows beside it.
+        eps = th.randn(1, n_cand, horizon, action_dim, device=device, generator=generator)
         candidates = (mean + std * eps).clamp_(-1.0, 1.0)  # (n, N, H, A)
         steps = iter(candidates.permute(2, 0, 1, 3).reshape(horizon, batch, action_dim).unbind(0))
-        prior_noise = th.randn(horizon, batch, stoch_size, device=device, generator=generator)
+        prior_noise = th.randn(horizon, 1, n_cand, stoch_size, device=device, generator=generator)
+        prior_noise = prior_noise.expand(horizon, n, n_cand, stoch_size).reshape(horizon, batch, stoch_size)
 
         def act(feat: th.Tensor) -> tuple[th.Tensor, th.Tensor]:  # the k-th call returns the candidates' k-th actions
             return next(steps), zero_log_prob

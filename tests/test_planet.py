@@ -76,6 +76,12 @@ def test_cem_prefers_the_better_first_action():
     assert plan[0, 0] < -0.9
 
 
+def test_cem_plans_each_start_state_as_if_alone():
+    together = _plan(KnownRewardModel(), [0.6, -0.3, 0.1])
+    for i, target in enumerate([0.6, -0.3, 0.1]):
+        assert th.equal(together[i : i + 1], _plan(KnownRewardModel(), [target]))
+
+
 def test_cem_is_reproducible_from_its_generator():
     a, b, c = (_plan(KnownRewardModel(), [0.2], seed=s) for s in (1, 1, 2))
     assert th.equal(a, b) and not th.equal(a, c)
@@ -175,6 +181,19 @@ def test_seeded_planning_is_reproducible(tiny):
     np.testing.assert_array_equal(first, again)
     assert all(np.array_equal(x, y) for x, y in zip(state, state_again))
     assert np.all(np.abs(first) <= 1.0) and state.prev_action.shape == (1, 1)
+
+
+def test_deterministic_plans_do_not_depend_on_the_envs_beside_them(tiny):
+    from sb3_tad.experiments.evaluation import evaluate_task_distribution
+
+    # reward-informed: each task's rewards lead its env to other states, so the rows of a batch plan differently
+    model = PlaNet("MultiInputPolicy", ToySpeedEnv(), seed=0, reward_input="gru", **tiny)
+    model.learn(100)
+    alone, together = (
+        evaluate_task_distribution(model, ToySpeedEnv, split="train", n_episodes=2, n_envs=n) for n in (1, None)
+    )
+    for a, b in zip(alone.tasks, together.tasks):
+        np.testing.assert_allclose(a.returns, b.returns, atol=1e-4)
 
 
 def test_save_load_reproduces_plans(tiny, tmp_path):
