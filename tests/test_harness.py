@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 from sb3_contrib import RecurrentPPO
 from stable_baselines3 import SAC
 from tests.test_evaluation import TEST_SPEEDS, PixelPointSpeedEnv, PointSpeedEnv  # the toy task distribution
@@ -124,6 +125,30 @@ def test_job_stopped_after_its_step_0_checkpoint_does_not_evaluate_step_0_again(
     assert json.loads((job.dir / "checkpoint.json").read_text())["timesteps"] == 0
     resumed = jobs.run_job(job)
     assert resumed["resumed_from"] == 0 and [p["timesteps"] for p in resumed["curve"]] == [0, 20, 40]
+
+
+def test_job_stopped_in_its_final_evaluation_resumes_to_evaluate_the_trained_weights(tmp_path, monkeypatch):
+    def job(out: str) -> jobs.Job:
+        return jobs.Job("tad", 0, ENV_ID, 40, str(tmp_path / out), eval_freq=20, eval_episodes=1, final_episodes=2,
+                        hyperparams=TINY["tad"], env_kwargs=EPISODE)  # fmt: skip
+
+    whole = jobs.run_job(job("whole"))
+    evaluate = jobs.TaskCurveCallback.evaluate
+
+    def stop_in_the_final(callback, n_episodes, few_shot_episodes=0):
+        if n_episodes == 2:
+            raise KeyboardInterrupt  # a session's end during the final evaluation
+        return evaluate(callback, n_episodes, few_shot_episodes)
+
+    monkeypatch.setattr(jobs.TaskCurveCallback, "evaluate", stop_in_the_final)
+    with pytest.raises(KeyboardInterrupt):
+        jobs.run_job(job("stopped"))
+    monkeypatch.undo()
+    resumed = jobs.run_job(job("stopped"))
+    assert resumed["resumed_from"] == 40 and resumed["final"] == whole["final"]
+    # the weights evaluated (and saved as the final model) are the uninterrupted run's, its last update included
+    weights = [sb3_tad.TAD.load(r["model_path"]).policy.state_dict() for r in (whole, resumed)]
+    assert all(th.equal(weights[0][k], weights[1][k]) for k in weights[0])
 
 
 def test_job_checkpoints_by_wall_time_between_evaluations_and_resumes_there(tmp_path, monkeypatch):

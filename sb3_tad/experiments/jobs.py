@@ -385,6 +385,10 @@ def _run_job(job: Job) -> dict[str, Any]:
         model.learn(remaining, callback=[*manager.callbacks, callback], reset_num_timesteps=not trained_agent)
     else:
         callback.init_callback(model)
+    # The checkpoint the loop took at the budget predates the last rollout's update (SB3 trains after collecting):
+    # checkpoint the trained weights, so a job stopped in its final evaluation resumes to evaluate these.
+    if remaining > 0:
+        callback.checkpoint()
     final = callback.evaluate(job.final_episodes, job.few_shot_episodes)
     # The curve ends at the table's numbers: a point the callback took at the budget saw fewer trials
     # (eval_episodes, not final_episodes) and, taken inside the last rollout, a model one update short.
