@@ -395,7 +395,7 @@ def _run_job(job: Job) -> dict[str, Any]:
     points = [p for p in _read_curve(curve_path) if p["timesteps"] < model.num_timesteps]
     curve_path.write_text("".join(json.dumps(p) + "\n" for p in points))
     callback.record_point({split: final[split] for split in ("train", "test")}, job.final_episodes)
-    callback.checkpoint()
+    callback.checkpoint()  # again, with the final point and the clock after it: a longer budget resumes from here
     # rl_zoo3's layout (zoo/<env_id>.zip next to zoo/<env_id>/config.yml and vecnormalize.pkl), so
     # sb3_tad.experiments.evaluation / sb3_tad.experiments.plots / rl_zoo3's enjoy load it with its wrapper and statistics.
     manager.save_trained_model(model)
