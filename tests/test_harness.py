@@ -281,6 +281,20 @@ def test_progress_tells_apart_jobs_of_the_same_name_in_different_grids(tmp_path)
     assert sorted(grid.job_labels(one_grid).values()) == ["sac_s0", "sac_s1", "tad_s0", "tad_s1"]
 
 
+def test_progress_estimates_the_time_to_each_budget_from_the_rate_seen(tmp_path):
+    job = grid.make_jobs(["tad"], [0], "TadPendulumAngle-v0", 10_000, tmp_path)[0]
+    job.dir.mkdir(parents=True)
+    labels, seen = grid.job_labels([job]), {}
+
+    def line_at(now: float, steps: int) -> str:
+        (job.dir / "progress.json").write_text(json.dumps({"timesteps": steps, "total": 10_000}))
+        return grid._progress_line([job], set(), labels, seen, now=now)
+
+    assert line_at(0.0, 1000).endswith("tad_s0 10%")  # no rate yet
+    assert line_at(600.0, 2000).endswith("tad_s0 20% (~1.3 h to go)")  # 1000 steps in 10 min, 8000 left
+    assert line_at(3600.0, 9000).endswith("tad_s0 90% (~8 min to go)")  # 8000 steps in an hour, 1000 left
+
+
 def _stop_mid_job(command: list[str], progress: Path, sig: int) -> subprocess.CompletedProcess:
     """Start ``command``, send ``sig`` once its job has written ``progress``, and check that the job stops too."""
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "OMP_NUM_THREADS": "1"}

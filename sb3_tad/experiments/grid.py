@@ -104,7 +104,20 @@ def job_labels(jobs: Sequence[Job]) -> dict[Path, str]:
     return {job.dir: str(job.dir.relative_to(root)).replace(os.sep + "jobs" + os.sep, "/") for job in jobs}
 
 
-def _progress_line(jobs: Sequence[Job], done: set[Path], labels: Mapping[Path, str]) -> str:
+def _progress_line(
+    jobs: Sequence[Job],
+    done: set[Path],
+    labels: Mapping[Path, str],
+    seen: dict[Path, tuple[float, int]] | None = None,
+    now: float | None = None,
+) -> str:
+    """``[time] k/n done | <job> <percent> (<time to its budget>) | ...`` from the jobs' ``progress.json``.
+
+    :param seen: each job's first sighting (time, env steps), filled in here: the time left is estimated from the
+        rate since then (evaluations included, the final evaluation not)
+    :param now: the clock (default: ``time.time()``)
+    """
+    now = time.time() if now is None else now
     parts = []
     for job in jobs:
         if job.dir in done:
@@ -112,10 +125,19 @@ def _progress_line(jobs: Sequence[Job], done: set[Path], labels: Mapping[Path, s
         path = job.dir / "progress.json"
         try:
             p = json.loads(path.read_text())
-            parts.append(f"{labels[job.dir]} {100 * p['timesteps'] / p['total']:.0f}%")
-        except (OSError, json.JSONDecodeError, KeyError, ZeroDivisionError):
+            steps, total = int(p["timesteps"]), int(p["total"])
+            part = f"{labels[job.dir]} {100 * steps / total:.0f}%"
+        except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, ZeroDivisionError):
             parts.append(f"{labels[job.dir]} -")
-    return f"[{time.strftime('%H:%M:%S')}] {len(done)}/{len(jobs)} done" + (" | " + " | ".join(parts) if parts else "")
+            continue
+        if seen is not None:
+            t0, steps0 = seen.setdefault(job.dir, (now, steps))
+            if steps0 < steps < total and now > t0:
+                left_s = (total - steps) * (now - t0) / (steps - steps0)
+                part += f" (~{left_s / 3600:.1f} h to go)" if left_s >= 3600 else f" (~{left_s / 60:.0f} min to go)"
+        parts.append(part)
+    clock = time.strftime("%H:%M:%S", time.localtime(now))
+    return f"[{clock}] {len(done)}/{len(jobs)} done" + (" | " + " | ".join(parts) if parts else "")
 
 
 def _exit_when_orphaned(parent_pid: int, every_s: float = 1.0) -> None:
@@ -136,6 +158,7 @@ def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: 
     results: dict[Path, dict[str, Any]] = {}
     done: set[Path] = set()
     labels = job_labels(jobs)
+    seen: dict[Path, tuple[float, int]] = {}
     last_status = 0.0
     # spawn: fresh interpreters (no forked torch/MuJoCo state), the same on Linux, macOS and Windows.
     pool = ProcessPoolExecutor(
@@ -153,7 +176,7 @@ def _run_local(jobs: Sequence[Job], max_workers: int, status_every: float, log: 
                 status = "FAILED (see error.txt)" if "error" in results[job.dir] else "done"
                 log(f"{labels[job.dir]}: {status}")
             if finished or time.time() - last_status >= status_every:
-                log(_progress_line(jobs, done, labels))
+                log(_progress_line(jobs, done, labels, seen))
                 last_status = time.time()
     except KeyboardInterrupt:
         log("interrupted: the checkpoints are kept, rerun the same command to resume")
@@ -195,6 +218,7 @@ def _run_ray(
     results: dict[Path, dict[str, Any]] = {}
     done: set[Path] = set()
     labels = job_labels(jobs)
+    seen: dict[Path, tuple[float, int]] = {}
     pending = list(refs)
     last_status = 0.0
     while pending:
@@ -205,7 +229,7 @@ def _run_ray(
             done.add(job.dir)
             log(f"{labels[job.dir]}: {'FAILED (see error.txt)' if 'error' in results[job.dir] else 'done'}")
         if finished or time.time() - last_status >= status_every:
-            log(_progress_line(jobs, done, labels))
+            log(_progress_line(jobs, done, labels, seen))
             last_status = time.time()
     return [results[job.dir] for job in jobs]
 
