@@ -11,8 +11,9 @@ Every job trains for ``-n`` env steps; without ``-n``, each algorithm for its ow
 normalisation, schedules, ``policy_kwargs``), trains for its budget and, every ``eval_freq`` env steps, evaluates
 zero-shot on the train *and* test splits (:func:`sb3_tad.experiments.evaluation.evaluate_task_distribution`) and
 appends the point to its learning curve.
-After each evaluation it checkpoints (model, replay buffer, ``VecNormalize``) so an interrupted
-run resumes where it stopped. Layout of ``--out``::
+After each evaluation it checkpoints (model, replay buffer, ``VecNormalize``), and between evaluations once
+``--checkpoint-minutes`` (30) have passed without a checkpoint, so an interrupted run resumes where it stopped.
+Layout of ``--out``::
 
     jobs/<algo>_s<seed>/curve.jsonl        one line per evaluation (appended as it goes)
     jobs/<algo>_s<seed>/checkpoint.json    the latest complete checkpoint (written atomically)
