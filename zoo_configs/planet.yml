@@ -7,8 +7,9 @@
 # on the planned action (PlaNet's); `noise_type`/`noise_std` (rl_zoo3's keys) replace it.
 # Budgets: dreamer.yml's short ones; where the results grids give the actors 3e5-5e5 steps, PlaNet keeps its
 # CPU budget (a grid without -n trains each algorithm for its own). Planning costs far more per env step than an
-# actor; the budgets are sized so that a run with the harness's evaluations ends within about two hours on this
-# project's 2-core CPU (the measured costs: README "CPU speed", `python -m benchmarks.planet_predict`).
+# actor; the budgets are sized so that a run with the harness's evaluations ends within about two hours on the
+# 2-core CPU they were measured on (README "CPU speed", `python -m benchmarks.planet_predict`; a slower CPU takes
+# twice as long or more).
 # `.dmc` / `.mujoco` are YAML anchors (rl_zoo3 reads only env-id keys): each id merges one
 # with `<<:` and overrides what differs. State observations; for pixels add
 # `--env-kwargs obs_type:"'pixels'"` (DMC ids); the encoder follows the observation space.
