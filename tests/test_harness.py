@@ -291,8 +291,9 @@ def test_progress_estimates_the_time_to_each_budget_from_the_rate_seen(tmp_path)
         return grid._progress_line([job], set(), labels, seen, now=now)
 
     assert line_at(0.0, 1000).endswith("tad_s0 10%")  # no rate yet
-    assert line_at(600.0, 2000).endswith("tad_s0 20% (~1.3 h to go)")  # 1000 steps in 10 min, 8000 left
-    assert line_at(3600.0, 9000).endswith("tad_s0 90% (~8 min to go)")  # 8000 steps in an hour, 1000 left
+    assert line_at(300.0, 1000).endswith("tad_s0 10%")  # still starting up: the clock starts here
+    assert line_at(900.0, 2000).endswith("tad_s0 20% (~1.3 h to go)")  # 1000 steps in 10 min, 8000 left
+    assert line_at(3900.0, 9000).endswith("tad_s0 90% (~8 min to go)")  # 8000 steps in an hour, 1000 left
 
 
 def _stop_mid_job(command: list[str], progress: Path, sig: int) -> subprocess.CompletedProcess:

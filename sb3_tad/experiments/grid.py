@@ -114,8 +114,8 @@ def _progress_line(
 ) -> str:
     """``[time] k/n done | <job> <percent> (<time to its budget>) | ...`` from the jobs' ``progress.json``.
 
-    :param seen: each job's first sighting (time, env steps), filled in here: the time left is estimated from the
-        rate since then (evaluations included, the final evaluation not)
+    :param seen: each job's (time, env steps) when it was last seen not moving yet, filled in here: the time left is
+        estimated from the rate since then (evaluations along the way included, the final evaluation not)
     :param now: the clock (default: ``time.time()``)
     """
     now = time.time() if now is None else now
@@ -132,7 +132,10 @@ def _progress_line(
             parts.append(f"{labels[job.dir]} -")
             continue
         if seen is not None:
-            t0, steps0 = seen.setdefault(job.dir, (now, steps))
+            t0, steps0 = seen.get(job.dir, (now, steps))
+            if steps <= steps0:  # not moving yet (loading, compiling, its first evaluation): start the clock later
+                t0, steps0 = now, steps
+            seen[job.dir] = (t0, steps0)
             if steps0 < steps < total and now > t0:
                 left_s = (total - steps) * (now - t0) / (steps - steps0)
                 part += f" (~{left_s / 3600:.1f} h to go)" if left_s >= 3600 else f" (~{left_s / 60:.0f} min to go)"
