@@ -28,12 +28,13 @@ def main() -> None:
     th.set_num_threads(args.threads)
 
     import tad_envs  # noqa: F401  (registers the ids)
+    from benchmarks.planet_predict import yaml_policy_kwargs
     from sb3_tad.experiments.evaluation import default_n_envs, evaluate_task_distribution, make_eval_env
     from sb3_tad.experiments.zoo import load_hyperparams
     from sb3_tad.planet import PlaNet
 
     hp = load_hyperparams("planet", args.env)
-    policy_kwargs = eval(hp["policy_kwargs"]) if isinstance(hp.get("policy_kwargs"), str) else hp.get("policy_kwargs", {})  # noqa: S307 - the YAML's dict(...)
+    policy_kwargs = yaml_policy_kwargs(hp)
     kw = {"episode_steps": args.episode_steps}
     env = make_eval_env(args.env, "train", None, 1, kw)
     model = PlaNet("MultiInputPolicy", env, seed=0, planner_kwargs=hp["planner_kwargs"], policy_kwargs=policy_kwargs,

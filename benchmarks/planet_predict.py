@@ -29,6 +29,12 @@ PRESETS = {
 }
 
 
+def yaml_policy_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
+    """The ``policy_kwargs`` of zoo hyperparameters as a dict (the YAMLs write them as a ``dict(...)`` string)."""
+    value = hp.get("policy_kwargs", {})
+    return eval(value) if isinstance(value, str) else dict(value)  # noqa: S307 - the YAML's dict(...)
+
+
 def measure(env_id: str, planner: dict[str, Any] | None, steps: int, warmup: int, updates: int) -> dict[str, Any]:
     import gymnasium as gym
 
@@ -39,7 +45,7 @@ def measure(env_id: str, planner: dict[str, Any] | None, steps: int, warmup: int
 
     hp = load_hyperparams("planet", env_id)
     planner = dict(planner if planner is not None else hp.get("planner_kwargs", {}))
-    policy_kwargs = eval(hp["policy_kwargs"]) if isinstance(hp.get("policy_kwargs"), str) else hp.get("policy_kwargs", {})  # noqa: S307 - the YAML's dict(...)
+    policy_kwargs = yaml_policy_kwargs(hp)
     env = RewardObservationWrapper(gym.make(env_id))
     keys = ("batch_size", "seq_len", "train_freq", "learning_starts")
     model = PlaNet(

@@ -260,6 +260,14 @@ class TaskCurveCallback(BaseCallback):
             vec_normalize.save(str(tmp / self.job.env_id / "vecnormalize.pkl"))
         shutil.rmtree(folder, ignore_errors=True)
         os.replace(tmp, folder)
+        self._point_at(name)
+
+    def repoint(self) -> None:
+        """Point ``checkpoint.json`` again at the latest checkpoint, with the curve and the clock as they are now
+        (the weights have not changed since it was written: after the final evaluation)."""
+        self._point_at(json.loads((self.job.dir / "checkpoint.json").read_text())["folder"])
+
+    def _point_at(self, name: str) -> None:
         pointer = self.job.dir / "checkpoint.json"
         previous = json.loads(pointer.read_text())["folder"] if pointer.is_file() else None
         n_points = len(_read_curve(self.curve_path))
@@ -395,7 +403,7 @@ def _run_job(job: Job) -> dict[str, Any]:
     points = [p for p in _read_curve(curve_path) if p["timesteps"] < model.num_timesteps]
     curve_path.write_text("".join(json.dumps(p) + "\n" for p in points))
     callback.record_point({split: final[split] for split in ("train", "test")}, job.final_episodes)
-    callback.checkpoint()  # again, with the final point and the clock after it: a longer budget resumes from here
+    callback.repoint()  # with the final point and the clock after it: a longer budget resumes from here
     # rl_zoo3's layout (zoo/<env_id>.zip next to zoo/<env_id>/config.yml and vecnormalize.pkl), so
     # sb3_tad.experiments.evaluation / sb3_tad.experiments.plots / rl_zoo3's enjoy load it with its wrapper and statistics.
     manager.save_trained_model(model)
