@@ -447,7 +447,19 @@ def test_real_vs_imagined_frames_of_a_pixel_tad(tmp_path):
 
 def test_learning_curves_need_points(tmp_path):
     curve = [{"timesteps": t, "train": float(t), "test": t / 2} for t in (0, 10, 20)]
-    short = curve[:2]  # an unfinished seed shortens the common prefix
+    short = curve[:2]  # an unfinished seed
     assert _is_png(plots.plot_learning_curves({"A": [curve, short], "B": [curve]}, tmp_path / "c.png"))
     with pytest.raises(ValueError, match="no curves"):
         plots.plot_learning_curves({}, tmp_path / "d.png")
+
+
+def test_a_just_started_seed_does_not_cut_the_finished_seeds_curves():
+    """Two seeds finished at 20, a third just started (and resumed at step 0: that step twice)."""
+    done_a = [{"timesteps": t, "train": float(t)} for t in (0, 10, 20)]
+    done_b = [{"timesteps": t, "train": float(t) + 2.0} for t in (0, 10, 20)]
+    started = [{"timesteps": 0, "train": 4.0}, {"timesteps": 0, "train": 99.0}]
+    steps, mean, std, n = plots.seed_mean_curve([done_a, done_b, started], "train")
+    assert steps.tolist() == [0, 10, 20]
+    assert n.tolist() == [3, 2, 2]
+    np.testing.assert_allclose(mean, [2.0, 11.0, 21.0])  # step 0: (0 + 2 + 4) / 3, the repeated step's first value
+    np.testing.assert_allclose(std, [np.std([0.0, 2.0, 4.0]), 1.0, 1.0])

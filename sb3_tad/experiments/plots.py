@@ -39,6 +39,36 @@ SPEED_TARGET_KEYS = ("a", "velocity", "speed", "goal_velocity")
 
 
 # ----------------------------------------------------------------------------- learning curves
+def seed_mean_curve(
+    seeds: Sequence[Sequence[Mapping[str, Any]]], split: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and std over seeds of one split's curve at every evaluated step, and how many seeds reached it.
+
+    The curve runs to the longest seed's last point: a seed that has not reached a step (still running) drops
+    out of that step's mean instead of cutting every seed's curve short. A step evaluated twice in one seed (a
+    run resumed from a checkpoint at that step) counts once, with its first value.
+
+    :param seeds: one curve per seed (the harness's ``curve.jsonl`` points); empty curves are skipped
+    :param split: ``"train"`` or ``"test"``
+    :return: ``(steps, mean, std, n_seeds)``, each of one entry per step, steps ascending
+    """
+    by_step: dict[int, list[float]] = {}
+    for curve in seeds:
+        first: dict[int, float] = {}
+        for point in curve:
+            first.setdefault(int(point["timesteps"]), float(point[split]))
+        for t, value in first.items():
+            by_step.setdefault(t, []).append(value)
+    steps = sorted(by_step)
+    values = [np.asarray(by_step[t]) for t in steps]
+    return (
+        np.asarray(steps, dtype=np.int64),
+        np.array([v.mean() for v in values]),
+        np.array([v.std() for v in values]),
+        np.array([len(v) for v in values], dtype=np.int64),
+    )
+
+
 def plot_learning_curves(
     curves: Mapping[str, Sequence[Sequence[Mapping[str, Any]]]],
     path: str | os.PathLike,
@@ -46,6 +76,8 @@ def plot_learning_curves(
     title: str | None = None,
 ) -> Path:
     """Return vs env steps per split, one line per algorithm (mean over seeds, +- std shaded).
+
+    Solid where every seed has reached the step, dashed where only some have (:func:`seed_mean_curve`).
 
     :param curves: label -> one curve per seed; a curve is a list of points
         ``{"timesteps": t, "train": mean, "test": mean, ...}`` (the harness's ``curve.jsonl``)
@@ -62,13 +94,14 @@ def plot_learning_curves(
             seeds = [c for c in seeds if c]
             if not seeds:
                 continue
-            # Seeds evaluate at the same steps; an unfinished seed shortens the common prefix.
-            steps = sorted(set.intersection(*(set(p["timesteps"] for p in c) for c in seeds)))
-            if not steps:
-                continue
-            values = np.array([[next(p[split] for p in c if p["timesteps"] == t) for t in steps] for c in seeds])
-            mean, std = values.mean(0), values.std(0)
-            (line,) = ax.plot(steps, mean, marker="o" if len(steps) < 15 else None, label=f"{label} ({len(seeds)})")
+            steps, mean, std, n = seed_mean_curve(seeds, split)
+            partial = n < len(seeds)
+            marker = "o" if len(steps) < 15 else None
+            legend = f"{label} ({len(seeds)}" + ("; dashed: fewer seeds)" if partial.any() else ")")
+            # The dashed line runs under the whole curve; the solid one covers the steps every seed has reached.
+            (line,) = ax.plot(steps, mean, linestyle="--" if partial.any() else "-", marker=marker, label=legend)
+            if partial.any():
+                ax.plot(steps, np.where(partial, np.nan, mean), color=line.get_color())
             ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
         ax.set_title(f"{split} tasks")
         ax.set_xlabel("env steps")
