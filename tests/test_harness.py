@@ -90,14 +90,25 @@ def test_interrupted_tad_job_resumes_from_its_checkpoint(tmp_path):
     progress_at_start = []
     learn = sb3_tad.TAD.learn
 
+    progress_at_evaluations = []
+    evaluate = jobs.TaskCurveCallback.evaluate
+
     def record_progress(model, *args, **kwargs):
         progress_at_start.append(json.loads((job.dir / "progress.json").read_text()))
         return learn(model, *args, **kwargs)
 
+    def record_phase(callback, *args, **kwargs):
+        progress_at_evaluations.append(json.loads((job.dir / "progress.json").read_text()).get("phase"))
+        return evaluate(callback, *args, **kwargs)
+
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(sb3_tad.TAD, "learn", record_progress)
+        mp.setattr(jobs.TaskCurveCallback, "evaluate", record_phase)
         second = jobs.run_job(longer)
     assert progress_at_start == [{"timesteps": 40, "total": 80}]  # where this run starts, not where the last stopped
+    # the evaluations along training (60, 80), then the final one, which the status line names
+    assert progress_at_evaluations == [None, None, "final evaluation"]
+    assert json.loads((job.dir / "progress.json").read_text()) == {"timesteps": 80, "total": 80}  # finished
     assert second["resumed_from"] == 40 and second["timesteps"] == 80
     assert [p["timesteps"] for p in second["curve"]] == [0, 20, 40, 60, 80]
     # The clock goes on from the checkpoint's seconds: curve times keep rising and train_seconds counts both runs.
@@ -294,6 +305,8 @@ def test_progress_estimates_the_time_to_each_budget_from_the_rate_seen(tmp_path)
     assert line_at(300.0, 1000).endswith("tad_s0 10%")  # still starting up: the clock starts here
     assert line_at(900.0, 2000).endswith("tad_s0 20% (~1.3 h to go)")  # 1000 steps in 10 min, 8000 left
     assert line_at(3900.0, 9000).endswith("tad_s0 90% (~8 min to go)")  # 8000 steps in an hour, 1000 left
+    (job.dir / "progress.json").write_text(json.dumps({"timesteps": 10_000, "total": 10_000, "phase": "final evaluation"}))
+    assert grid._progress_line([job], set(), labels, seen, now=5000.0).endswith("tad_s0 100% (final evaluation)")
 
 
 def _stop_mid_job(command: list[str], progress: Path, sig: int) -> subprocess.CompletedProcess:

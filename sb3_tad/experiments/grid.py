@@ -112,7 +112,7 @@ def _progress_line(
     seen: dict[Path, tuple[float, int]] | None = None,
     now: float | None = None,
 ) -> str:
-    """``[time] k/n done | <job> <percent> (<time to its budget>) | ...`` from the jobs' ``progress.json``.
+    """``[time] k/n done | <job> <percent> (<time to its budget> or its phase) | ...`` from the jobs' ``progress.json``.
 
     :param seen: each job's (time, env steps) when it was last seen not moving yet, filled in here: the time left is
         estimated from the rate since then (evaluations along the way included, the final evaluation not)
@@ -128,8 +128,12 @@ def _progress_line(
             p = json.loads(path.read_text())
             steps, total = int(p["timesteps"]), int(p["total"])
             part = f"{labels[job.dir]} {100 * steps / total:.0f}%"
+            phase = p.get("phase")
         except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, ZeroDivisionError):
             parts.append(f"{labels[job.dir]} -")
+            continue
+        if phase:  # past training: no rate to extrapolate
+            parts.append(f"{part} ({phase})")
             continue
         if seen is not None:
             t0, steps0 = seen.get(job.dir, (now, steps))

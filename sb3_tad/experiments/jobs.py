@@ -112,9 +112,13 @@ def _read_curve(path: Path) -> list[dict[str, Any]]:
     return points
 
 
-def write_progress(job: Job, timesteps: int) -> None:
-    """``progress.json``, read by the grid's status line: the job's env steps so far and its budget."""
-    atomic_write_json(job.dir / "progress.json", {"timesteps": int(timesteps), "total": job.n_timesteps})
+def write_progress(job: Job, timesteps: int, phase: str | None = None) -> None:
+    """``progress.json``, read by the grid's status line: the job's env steps so far and its budget, and what it
+    does once past training (``phase``, e.g. ``"final evaluation"``; absent while it trains)."""
+    progress: dict[str, Any] = {"timesteps": int(timesteps), "total": job.n_timesteps}
+    if phase is not None:
+        progress["phase"] = phase
+    atomic_write_json(job.dir / "progress.json", progress)
 
 
 class TaskCurveCallback(BaseCallback):
@@ -397,6 +401,8 @@ def _run_job(job: Job) -> dict[str, Any]:
     # checkpoint the trained weights, so a job stopped in its final evaluation resumes to evaluate these.
     if remaining > 0:
         callback.checkpoint()
+    # A planner's final evaluation can take hours: the status line says so instead of "99%".
+    write_progress(job, model.num_timesteps, phase="final evaluation")
     final = callback.evaluate(job.final_episodes, job.few_shot_episodes)
     # The curve ends at the table's numbers: a point the callback took at the budget saw fewer trials
     # (eval_episodes, not final_episodes) and, taken inside the last rollout, a model one update short.
