@@ -97,11 +97,12 @@ def plot_learning_curves(
             steps, mean, std, n = seed_mean_curve(seeds, split)
             partial = n < len(seeds)
             marker = "o" if len(steps) < 15 else None
-            legend = f"{label} ({len(seeds)}" + ("; dashed: fewer seeds)" if partial.any() else ")")
-            # The dashed line runs under the whole curve; the solid one covers the steps every seed has reached.
-            (line,) = ax.plot(steps, mean, linestyle="--" if partial.any() else "-", marker=marker, label=legend)
             if partial.any():
+                # The dashed line runs under the whole curve; the solid one covers the steps every seed has reached.
+                (line,) = ax.plot(steps, mean, "--", marker=marker, label=f"{label} ({len(seeds)}; dashed: fewer seeds)")
                 ax.plot(steps, np.where(partial, np.nan, mean), color=line.get_color())
+            else:
+                (line,) = ax.plot(steps, mean, marker=marker, label=f"{label} ({len(seeds)})")
             ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
         ax.set_title(f"{split} tasks")
         ax.set_xlabel("env steps")
