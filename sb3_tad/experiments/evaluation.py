@@ -369,10 +369,11 @@ def load_run(
 
     register_algorithms()
     if model_path is None:
-        from sb3_tad.experiments.trained import agent_path, is_shipped
+        from sb3_tad.experiments.trained import agent_path, evaluation_kwargs, is_shipped, load_agent
 
         if is_shipped(folder, env_id, algo):  # the shipped layout: folder/<env id>/<algo>.zip (trained/)
-            model_path = agent_path(folder, env_id, algo)
+            model = load_agent(agent_path(folder, env_id, algo), algo, device=device)
+            return model, {"wrapper_class": None, **evaluation_kwargs(folder, env_id, algo)}
     if model_path is None:
         from huggingface_sb3 import EnvironmentName
 

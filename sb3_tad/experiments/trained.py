@@ -5,7 +5,9 @@ Like rl-baselines3-zoo's trained agents, but small: a shipped zip is an SB3 save
 optimiser that has not stepped yet), no replay buffer and none of the collection state (last observation,
 episode buffers). It loads with the algorithm's own ``load`` (``TAD.load``, ``Dreamer.load``, SB3's
 ``SAC.load``...), so ``predict``, ``evaluate_policy`` and rl_zoo3's ``enjoy`` work unchanged; training on from it
-restarts the optimisers' moments. ``metadata.json`` maps each algorithm of the folder to where the agent came from:
+restarts the optimisers' moments. An agent that trained behind ``VecNormalize`` (``normalize`` in its config) ships
+its run's observation statistics beside it, ``<algo>.vecnormalize.pkl``, which every evaluation here applies (frozen,
+raw rewards), as rl_zoo3's ``enjoy`` does. ``metadata.json`` maps each algorithm of the folder to where the agent came from:
 the commit and command that trained it, env steps, seed, wall time, its train / test numbers, the export command,
 the file's size and sha256, and a ``reference`` recorded on one machine (below).
 
@@ -22,6 +24,9 @@ Commands::
     python -m sb3_tad.experiments.trained export RUN/jobs/tad_s0/ckpt_50000/model.zip --algo tad \\
         --env TadHalfCheetahFwdBack-v0 --commit 16659b9 --command "python -m benchmarks.ladder ..." \\
         --source "learning ladder R3, 50k steps, not the issue-15 grid budget"
+    # a finished grid job -> shipped if its final train mean is the best of its row's seeds offered so far
+    python -m sb3_tad.experiments.trained promote RUN/jobs/tad_s1 --algo tad --env TadHalfCheetahFwdBack-v0 \\
+        --commit 6e452ee --command "python -m sb3_tad.experiments.grid ..." --source "issue-15 Fwd-Back grid, 300k"
     # load every shipped agent with the current code, check its metadata, predict a few steps twice
     python -m sb3_tad.experiments.trained check
     # record each shipped agent's reference (machine, first actions, test returns) on this machine
@@ -84,6 +89,23 @@ PAPER_RESULTS: dict[str, dict[str, Any]] = {
 # ----------------------------------------------------------------------------- paths and metadata
 def agent_path(folder: str | os.PathLike, env_id: str, algo: str) -> Path:
     return Path(folder) / env_id / f"{algo}.zip"
+
+
+def stats_path(folder: str | os.PathLike, env_id: str, algo: str) -> Path:
+    """Where the run's ``VecNormalize`` statistics ship beside an agent that trained behind one (``normalize``)."""
+    return Path(folder) / env_id / f"{algo}.vecnormalize.pkl"
+
+
+def evaluation_kwargs(folder: str | os.PathLike, env_id: str, algo: str) -> dict[str, Any]:
+    """What a shipped agent's evaluation env needs beyond its observation space: the run's ``env_kwargs`` and,
+    when it trained behind ``VecNormalize``, the shipped statistics (for :func:`make_eval_env` and
+    :func:`evaluate_task_distribution`)."""
+    entry = read_metadata(folder, env_id).get(algo, {})
+    stats = stats_path(folder, env_id, algo)
+    return {
+        "env_kwargs": dict((entry.get("job") or {}).get("env_kwargs") or {}),
+        "vec_normalize": str(stats) if "vecnormalize" in entry else None,
+    }
 
 
 def read_metadata(folder: str | os.PathLike, env_id: str) -> dict[str, Any]:
@@ -203,13 +225,28 @@ def export_agent(
             zoo_config = _jsonable(dict(yaml.load(f, Loader=yaml.UnsafeLoader)))  # rl_zoo3 writes an OrderedDict
 
     model = load_agent(checkpoint, algo)
-    model.buffer_size = int(json.loads(_zip_member(checkpoint, "data"))["buffer_size"])  # the run's, not the 1-row one
+    data = json.loads(_zip_member(checkpoint, "data"))
+    if "buffer_size" in data:  # off-policy: record the run's, not load_agent's 1-row one
+        model.buffer_size = int(data["buffer_size"])
     _empty_optimizers(model)
     buffer = io.BytesIO()
     model.save(buffer, exclude=RUN_STATE)
     path = agent_path(folder, env_id, algo)
     with atomic_path(path) as tmp:
         tmp.write_bytes(buffer.getvalue())
+    # The observation statistics of a run behind VecNormalize are part of its policy: without them it acts on
+    # raw observations it never saw. rl_zoo3 keeps them at <model dir>/<env id>/vecnormalize.pkl.
+    run_stats = checkpoint.parent / env_id / "vecnormalize.pkl"
+    shipped_stats = stats_path(folder, env_id, algo)
+    if (zoo_config or {}).get("normalize") and not run_stats.is_file():
+        raise FileNotFoundError(f"{checkpoint} trained behind VecNormalize (normalize in its config) but {run_stats} is missing")
+    if run_stats.is_file():
+        with atomic_path(shipped_stats) as tmp:
+            tmp.write_bytes(run_stats.read_bytes())
+    else:
+        shipped_stats.unlink(missing_ok=True)  # an earlier agent's, which this one does not use
+    eval_kwargs = {"env_kwargs": dict(job.get("env_kwargs") or {}),
+                   "vec_normalize": str(shipped_stats) if run_stats.is_file() else None}  # fmt: skip
 
     import stable_baselines3
     import torch
@@ -224,6 +261,7 @@ def export_agent(
         "file": path.name,
         "size_bytes": path.stat().st_size,
         "sha256": sha256(path),
+        **({"vecnormalize": {"file": shipped_stats.name, "sha256": sha256(shipped_stats)}} if run_stats.is_file() else {}),
         "contents": "policy weights (world model, actor, critics), optimisers emptied, no replay buffer",
         "source": source,
         "commit": _git("rev-parse", commit) or commit,
@@ -247,11 +285,74 @@ def export_agent(
             "torch": torch.__version__,
         },
     }
-    entry["reference"] = reference(load_agent(path, algo), env_id, entry["evaluation"])
+    entry["reference"] = reference(load_agent(path, algo), env_id, entry["evaluation"], **eval_kwargs)
     metadata = read_metadata(folder, env_id)
     metadata[algo] = entry
     atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
     return path, entry
+
+
+#: The fields of a job spec (``result.json`` ``"job"``) that make two runs seeds of one grid row.
+ROW_FIELDS = ("algo", "env_id", "n_timesteps", "eval_freq", "eval_episodes", "final_episodes", "few_shot_episodes",
+              "hyperparams", "env_kwargs", "conf_file")  # fmt: skip
+
+
+def same_row(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Whether two job specs are seeds of one grid row (same algorithm, id, budget, evaluation and overrides)."""
+    return all(a.get(k) == b.get(k) for k in ROW_FIELDS)
+
+
+def promote_agent(
+    job_dir: str | os.PathLike,
+    algo: str,
+    env_id: str,
+    commit: str,
+    command: str,
+    source: str,
+    folder: str | os.PathLike = TRAINED_DIR,
+    note: str | None = None,
+    export_command: str | None = None,
+) -> tuple[Path, dict[str, Any], bool]:
+    """Ship a finished grid job if it is the best seed of its row offered so far, by final **train** mean.
+
+    The test tasks pick nothing. The shipped entry keeps ``candidates`` (seed -> final train mean of every seed of
+    the row offered so far), so offering each seed as it finishes ships the best of them, and a machine lost after
+    a seed's offer loses nothing of the choice. An agent of another row (another budget, say) is replaced.
+
+    :param job_dir: the finished job's folder (``result.json``, ``zoo/<env id>.zip``)
+    :return: the shipped zip, its metadata entry and whether this job was exported
+    """
+    job_dir = Path(os.path.expandvars(str(job_dir))).expanduser()
+    result_path = job_dir / "result.json"
+    if not result_path.is_file():
+        raise FileNotFoundError(f"{job_dir} has no result.json: the job has not finished")
+    run = json.loads(result_path.read_text())
+    job = run["job"]
+    if (job["algo"], job["env_id"]) != (algo, env_id):
+        raise ValueError(f"{job_dir} is a {job['algo']} run on {job['env_id']}, not {algo} on {env_id}")
+    seed, score = str(job["seed"]), float(run["final"]["train"]["mean"])
+    shipped = read_metadata(folder, env_id).get(algo)
+    candidates: dict[str, float] = {}
+    if shipped is not None and same_row(shipped["job"], job):
+        candidates = {str(shipped["seed"]): float(shipped["results"]["train"]["mean"]), **shipped.get("candidates", {})}
+    candidates[seed] = score
+    best = max(candidates, key=lambda s: (candidates[s], -int(s)))  # a tie keeps the lower seed
+    ordered = sorted(candidates, key=int)
+    selection = (f"best final train mean of the row's seeds offered so far ({', '.join(ordered)}: "
+                 f"{', '.join(f'{candidates[s]:.1f}' for s in ordered)}); the test tasks pick nothing")  # fmt: skip
+    if best != seed:  # the shipped agent stays; only the record of what it was chosen from grows
+        metadata = read_metadata(folder, env_id)
+        metadata[algo].update(candidates=candidates, selection=selection)
+        atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
+        return agent_path(folder, env_id, algo), metadata[algo], False
+    path, entry = export_agent(
+        job_dir / "zoo" / f"{env_id}.zip", algo, env_id, commit, command, source, folder, result_path,
+        export_command=export_command, note=note, selection=selection,
+    )  # fmt: skip
+    metadata = read_metadata(folder, env_id)
+    metadata[algo]["candidates"] = candidates
+    atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
+    return path, metadata[algo], True
 
 
 def machine() -> dict[str, str]:
@@ -276,16 +377,18 @@ def machine() -> dict[str, str]:
     }  # fmt: skip
 
 
-def reference(model: Any, env_id: str, evaluation: Mapping[str, Any]) -> dict[str, Any]:
+def reference(model: Any, env_id: str, evaluation: Mapping[str, Any], **eval_kwargs: Any) -> dict[str, Any]:
     """This machine's :func:`machine`, the first :data:`PROBE_STEPS` deterministic actions per test task and the
     per-task test returns of ``evaluation`` (``n_episodes``, ``seed``): what ``metadata.json`` records as
-    ``reference``."""
+    ``reference``. ``eval_kwargs``: :func:`evaluation_kwargs`."""
     from sb3_tad.experiments.evaluation import evaluate_task_distribution
 
-    test = evaluate_task_distribution(model, env_id, split="test", n_episodes=int(evaluation["n_episodes"]), seed=int(evaluation["seed"]))
+    test = evaluate_task_distribution(
+        model, env_id, split="test", n_episodes=int(evaluation["n_episodes"]), seed=int(evaluation["seed"]), **eval_kwargs
+    )
     return {
         "machine": machine(),
-        "actions": predict_actions(model, env_id, PROBE_STEPS).tolist(),
+        "actions": predict_actions(model, env_id, PROBE_STEPS, **eval_kwargs).tolist(),
         "test": [float(t.mean) for t in test.tasks],
     }
 
@@ -296,7 +399,10 @@ def record_references(folder: str | os.PathLike = TRAINED_DIR) -> list[tuple[str
     for env_id in sorted({env_id for env_id, _, _ in shipped_agents(folder)}):
         metadata = read_metadata(folder, env_id)
         for algo, entry in metadata.items():
-            entry["reference"] = reference(load_agent(agent_path(folder, env_id, algo), algo), env_id, entry["evaluation"])
+            entry["reference"] = reference(
+                load_agent(agent_path(folder, env_id, algo), algo), env_id, entry["evaluation"],
+                **evaluation_kwargs(folder, env_id, algo),
+            )  # fmt: skip
             out.append((env_id, algo, entry["reference"]))
         atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
     return out
@@ -310,13 +416,20 @@ def _zip_member(path: Path, name: str) -> bytes:
 
 
 # ----------------------------------------------------------------------------- checks
-def predict_actions(model: Any, env_id: str, n_steps: int = 20, seed: int = 0) -> np.ndarray:
+def predict_actions(
+    model: Any,
+    env_id: str,
+    n_steps: int = 20,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+    vec_normalize: str | os.PathLike | None = None,
+) -> np.ndarray:
     """Deterministic actions of ``n_steps`` on each test task (fresh recurrent state), from seeded resets."""
     from sb3_tad.experiments.evaluation import make_eval_env
 
     distribution = None
     actions = []
-    env = make_eval_env(env_id, "test", model)
+    env = make_eval_env(env_id, "test", model, env_kwargs=env_kwargs, vec_normalize=vec_normalize)
     try:
         distribution = env.get_attr("task_distribution")[0]
         for k in range(len(distribution.tasks("test"))):
@@ -348,6 +461,15 @@ def check_agent(folder: str | os.PathLike, env_id: str, algo: str, n_steps: int 
         raise KeyError(f"metadata of {path} lacks {missing}")
     if entry["sha256"] != sha256(path) or entry["size_bytes"] != path.stat().st_size:
         raise ValueError(f"{path} is not the file its metadata describes (sha256 / size differ): re-export it")
+    stats = stats_path(folder, env_id, algo)
+    if "vecnormalize" in entry:
+        if not stats.is_file():
+            raise FileNotFoundError(f"{path} trained behind VecNormalize and its statistics {stats} are missing")
+        if entry["vecnormalize"]["sha256"] != sha256(stats):
+            raise ValueError(f"{stats} is not the file the metadata of {path} describes (sha256 differs): re-export it")
+    elif stats.is_file():
+        raise ValueError(f"{stats} lies beside {path}, whose metadata names no VecNormalize statistics")
+    eval_kwargs = evaluation_kwargs(folder, env_id, algo)
     if (entry["env_id"], entry["algo"], entry["file"]) != (env_id, algo, path.name):
         raise ValueError(f"metadata of {path} names {entry['env_id']}/{entry['file']} ({entry['algo']})")
     first = load_agent(path, algo)
@@ -355,12 +477,12 @@ def check_agent(folder: str | os.PathLike, env_id: str, algo: str, n_steps: int 
         raise ValueError(f"{path} loads as {type(first).__qualname__}, metadata says {entry['class']}")
     if first.num_timesteps != entry["env_steps"]:
         raise ValueError(f"{path} holds {first.num_timesteps} env steps, metadata says {entry['env_steps']}")
-    a = predict_actions(first, env_id, n_steps)
-    b = predict_actions(load_agent(path, algo), env_id, n_steps)
+    a = predict_actions(first, env_id, n_steps, **eval_kwargs)
+    b = predict_actions(load_agent(path, algo), env_id, n_steps, **eval_kwargs)
     if not np.array_equal(a, b):
         raise AssertionError(f"{path}: two fresh loads predict different deterministic actions")
     recorded = np.asarray(entry["reference"]["actions"])
-    probe = predict_actions(first, env_id, PROBE_STEPS)
+    probe = predict_actions(first, env_id, PROBE_STEPS, **eval_kwargs)
     if probe.shape != recorded.shape or not np.allclose(probe, recorded, rtol=0.0, atol=PROBE_ATOL):
         worst = float(np.abs(probe - recorded).max()) if probe.shape == recorded.shape else float("nan")
         raise AssertionError(
@@ -396,7 +518,8 @@ def evaluate_shipped(
         ev = entry["evaluation"]
         out[algo] = (
             evaluate_task_distribution(
-                model, env_id, split=split, n_episodes=n_episodes or ev["n_episodes"], seed=ev["seed"] if seed is None else seed
+                model, env_id, split=split, n_episodes=n_episodes or ev["n_episodes"], seed=ev["seed"] if seed is None else seed,
+                **evaluation_kwargs(folder, env_id, algo),
             ),
             entry,
         )
@@ -465,6 +588,8 @@ def zoo_layout(folder: str | os.PathLike, env_id: str, algo: str) -> Iterator[Pa
         run = Path(tmp) / algo / f"{env_id}_1"
         (run / env_id).mkdir(parents=True)
         os.symlink(agent_path(folder, env_id, algo).resolve(), run / f"{env_id}.zip")
+        if "vecnormalize" in entry:  # rl_zoo3's enjoy loads <env id>/vecnormalize.pkl when the config normalizes
+            os.symlink(stats_path(folder, env_id, algo).resolve(), run / env_id / "vecnormalize.pkl")
         keep = {k: config[k] for k in ("env_wrapper", "normalize", "frame_stack") if config.get(k) is not None}
         (run / env_id / "config.yml").write_text(yaml.safe_dump(keep))
         yield Path(tmp)
@@ -486,6 +611,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--note", default=None, help="recorded in the metadata")
     p.add_argument("--selection", default=None, help="how the run was picked among seeds (recorded)")
     p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
+    p = sub.add_parser("promote", help="a finished grid job -> shipped, if the best seed of its row so far (train mean)")
+    p.add_argument("job_dir", help="the job's folder: RUN/jobs/<algo>_s<seed>")
+    p.add_argument("--algo", required=True)
+    p.add_argument("--env", required=True)
+    p.add_argument("--commit", required=True, help="commit of the code that trained it")
+    p.add_argument("--command", required=True, dest="train_command", help="the command that trained it")
+    p.add_argument("--source", required=True, help="one line: which run this is")
+    p.add_argument("--note", default=None, help="recorded in the metadata")
+    p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
     p = sub.add_parser("check", help="load every shipped agent, check its metadata, predict twice")
     p.add_argument("-f", "--folder", default=str(TRAINED_DIR))
     p = sub.add_parser("reference", help="record each shipped agent's machine, first actions and test returns here")
@@ -506,6 +640,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                                    args.folder, args.result, note=args.note, selection=args.selection)  # fmt: skip
         print(f"{path}: {entry['size_bytes'] / 1e6:.2f} MB, {entry['label']}, {entry['env_steps']} env steps, "
               f"test {entry['results']['test']['mean']:.1f}")  # fmt: skip
+    elif args.command == "promote":
+        path, entry, exported = promote_agent(args.job_dir, args.algo, args.env, args.commit, args.train_command,
+                                              args.source, args.folder, note=args.note)  # fmt: skip
+        print(f"{path}: {'exported' if exported else 'kept'} seed {entry['seed']} ({entry['selection']})")
     elif args.command == "check":
         agents = shipped_agents(args.folder)
         if not agents:
