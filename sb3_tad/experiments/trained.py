@@ -338,8 +338,7 @@ def promote_agent(
     candidates[seed] = score
     best = max(candidates, key=lambda s: (candidates[s], -int(s)))  # a tie keeps the lower seed
     ordered = sorted(candidates, key=int)
-    selection = (f"best final train mean of the row's seeds offered so far ({', '.join(ordered)}: "
-                 f"{', '.join(f'{candidates[s]:.1f}' for s in ordered)}); the test tasks pick nothing")  # fmt: skip
+    selection = f"best train mean of seeds {', '.join(ordered)} ({', '.join(f'{candidates[s]:.1f}' for s in ordered)})"
     if best != seed:  # the shipped agent stays; only the record of what it was chosen from grows
         metadata = read_metadata(folder, env_id)
         metadata[algo].update(candidates=candidates, selection=selection)
