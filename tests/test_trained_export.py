@@ -113,3 +113,13 @@ def test_promote_names_an_unfinished_or_mismatched_job(ppo_job, tmp_path):
         _promote(unfinished, tmp_path / "trained")
     with pytest.raises(ValueError, match="is a ppo run on TadPendulumAngle-v0, not sac"):
         trained.promote_agent(ppo_job, "sac", ENV_ID, "HEAD", COMMAND, "test grid", tmp_path / "trained")
+
+
+def test_promote_command_line_reports_what_it_did(ppo_job, tmp_path, capsys):
+    argv = ["promote", str(ppo_job), "--algo", "ppo", "--env", ENV_ID, "--commit", "HEAD", "--command", COMMAND,
+            "--source", "test grid", "-f", str(tmp_path / "trained")]  # fmt: skip
+    trained.main(argv)
+    assert "ppo.zip: exported seed 0 (best train mean of seeds 0 (" in capsys.readouterr().out
+    trained.main(argv)  # the same seed offered again: re-exported, still the only candidate
+    assert trained.read_metadata(tmp_path / "trained", ENV_ID)["ppo"]["candidates"] == {"0": pytest.approx(
+        json.loads((ppo_job / "result.json").read_text())["final"]["train"]["mean"])}
