@@ -59,6 +59,8 @@ def test_a_normalized_agent_ships_its_statistics_and_reproduces_its_runs_numbers
     assert [t.mean for t in result.tasks] == [t["mean"] for t in run["final"]["test"]["tasks"]]
     model, kwargs = load_run("ppo", ENV_ID, folder=folder)
     assert kwargs["vec_normalize"] == str(stats) and kwargs["env_kwargs"] == EPISODE
+    _, by_file = load_run("ppo", ENV_ID, model_path=path)  # the plots' --model route: the same statistics
+    assert by_file["vec_normalize"] == str(stats) and by_file["env_kwargs"] == EPISODE
 
     # The statistics are part of the policy: on raw observations it acts otherwise.
     with_stats = trained.predict_actions(model, ENV_ID, 5, **trained.evaluation_kwargs(folder, ENV_ID, "ppo"))

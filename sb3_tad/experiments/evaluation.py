@@ -354,7 +354,8 @@ def load_run(
     :param algo: zoo name of the algorithm (``sb3_tad.experiments.zoo.ALGORITHMS`` or rl_zoo3's)
     :param env_id: environment id
     :param model_path: a ``.zip``; default: ``folder/env_id/algo.zip`` when ``folder`` holds shipped agents
-        (``trained/``, :mod:`sb3_tad.experiments.trained`), else found in rl_zoo3's layout ``folder/algo/env_id_<exp>``
+        (``trained/``, :mod:`sb3_tad.experiments.trained`), else found in rl_zoo3's layout ``folder/algo/env_id_<exp>``;
+        a shipped agent's own file loads as shipped (with its ``VecNormalize`` statistics)
     :param folder: rl_zoo3 log folder, or the shipped agents' ``trained/``
     :param exp_id: rl_zoo3 experiment id (0: latest)
     :param load_best: load ``best_model.zip`` instead of the final model
@@ -368,12 +369,16 @@ def load_run(
     from sb3_tad.experiments.zoo import algorithm_class, register_algorithms
 
     register_algorithms()
-    if model_path is None:
-        from sb3_tad.experiments.trained import agent_path, evaluation_kwargs, is_shipped, load_agent
+    from sb3_tad.experiments.trained import agent_path, evaluation_kwargs, is_shipped, load_agent
 
-        if is_shipped(folder, env_id, algo):  # the shipped layout: folder/<env id>/<algo>.zip (trained/)
-            model = load_agent(agent_path(folder, env_id, algo), algo, device=device)
-            return model, {"wrapper_class": None, **evaluation_kwargs(folder, env_id, algo)}
+    if model_path is not None:  # a shipped agent named by its file is loaded as shipped (its statistics too)
+        named = Path(model_path).resolve()
+        shipped_folder = named.parents[1] if len(named.parents) > 1 else None
+        if shipped_folder is not None and named == agent_path(shipped_folder, env_id, algo) and is_shipped(shipped_folder, env_id, algo):
+            folder, model_path = shipped_folder, None
+    if model_path is None and is_shipped(folder, env_id, algo):  # the shipped layout: folder/<env id>/<algo>.zip
+        model = load_agent(agent_path(folder, env_id, algo), algo, device=device)
+        return model, {"wrapper_class": None, **evaluation_kwargs(folder, env_id, algo)}
     if model_path is None:
         from huggingface_sb3 import EnvironmentName
 
