@@ -262,7 +262,8 @@ def export_agent(
         "size_bytes": path.stat().st_size,
         "sha256": sha256(path),
         **({"vecnormalize": {"file": shipped_stats.name, "sha256": sha256(shipped_stats)}} if run_stats.is_file() else {}),
-        "contents": "policy weights (world model, actor, critics), optimisers emptied, no replay buffer",
+        "contents": "the model's weights (policy, value or critics, a world model where there is one), optimisers emptied, no replay buffer"
+        + (f"; {shipped_stats.name}: the run's VecNormalize statistics" if run_stats.is_file() else ""),
         "source": source,
         "commit": _git("rev-parse", commit) or commit,
         "command": command,
