@@ -122,6 +122,9 @@ def test_promote_command_line_reports_what_it_did(ppo_job, tmp_path, capsys):
             "--source", "test grid", "-f", str(tmp_path / "trained")]  # fmt: skip
     trained.main(argv)
     assert "ppo.zip: exported seed 0 (best train mean of seeds 0 (" in capsys.readouterr().out
-    trained.main(argv)  # the same seed offered again: re-exported, still the only candidate
+    shipped = trained.agent_path(tmp_path / "trained", ENV_ID, "ppo")
+    before = shipped.read_bytes()
+    trained.main(argv)  # the shipped seed offered again: nothing changes (an export would rewrite the zip)
+    assert "ppo.zip: kept seed 0" in capsys.readouterr().out and shipped.read_bytes() == before
     assert trained.read_metadata(tmp_path / "trained", ENV_ID)["ppo"]["candidates"] == {"0": pytest.approx(
         json.loads((ppo_job / "result.json").read_text())["final"]["train"]["mean"])}

@@ -318,7 +318,8 @@ def promote_agent(
 
     The test tasks pick nothing. The shipped entry keeps ``candidates`` (seed -> final train mean of every seed of
     the row offered so far), so offering each seed as it finishes ships the best of them, and a machine lost after
-    a seed's offer loses nothing of the choice. An agent of another row (another budget, say) is replaced.
+    a seed's offer loses nothing of the choice. Offering the shipped seed again changes nothing (an export would
+    rewrite the zip with new timestamps). An agent of another row (another budget, say) is replaced.
 
     :param job_dir: the finished job's folder (``result.json``, ``zoo/<env id>.zip``)
     :return: the shipped zip, its metadata entry and whether this job was exported
@@ -334,13 +335,14 @@ def promote_agent(
     seed, score = str(job["seed"]), float(run["final"]["train"]["mean"])
     shipped = read_metadata(folder, env_id).get(algo)
     candidates: dict[str, float] = {}
-    if shipped is not None and same_row(shipped["job"], job):
+    same = shipped is not None and same_row(shipped["job"], job)
+    if same:
         candidates = {str(shipped["seed"]): float(shipped["results"]["train"]["mean"]), **shipped.get("candidates", {})}
     candidates[seed] = score
     best = max(candidates, key=lambda s: (candidates[s], -int(s)))  # a tie keeps the lower seed
     ordered = sorted(candidates, key=int)
     selection = f"best train mean of seeds {', '.join(ordered)} ({', '.join(f'{candidates[s]:.1f}' for s in ordered)})"
-    if best != seed:  # the shipped agent stays; only the record of what it was chosen from grows
+    if best != seed or (same and str(shipped["seed"]) == seed):  # the shipped agent stays (a re-offer: as it is)
         metadata = read_metadata(folder, env_id)
         metadata[algo].update(candidates=candidates, selection=selection)
         atomic_write_json(Path(folder) / env_id / METADATA, dict(sorted(metadata.items())))
