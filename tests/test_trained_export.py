@@ -128,3 +128,19 @@ def test_promote_command_line_reports_what_it_did(ppo_job, tmp_path, capsys):
     assert "ppo.zip: kept seed 0" in capsys.readouterr().out and shipped.read_bytes() == before
     assert trained.read_metadata(tmp_path / "trained", ENV_ID)["ppo"]["candidates"] == {"0": pytest.approx(
         json.loads((ppo_job / "result.json").read_text())["final"]["train"]["mean"])}
+
+
+def test_a_run_whose_clock_restarted_at_each_resume_ships_its_whole_training_time(ppo_job, tmp_path):
+    run = json.loads((ppo_job / "result.json").read_text())
+    assert trained.whole_run_seconds(run) == run["train_seconds"]  # this harness's clock goes on across resumes
+
+    # A run from a commit whose clock restarted at each resume: two stretches, 30 s to a checkpoint, then 6 s.
+    job_dir = tmp_path / "ppo_s0"
+    shutil.copytree(ppo_job, job_dir)
+    run["curve"] = [{"timesteps": 0, "wall_time": 0.0}, {"timesteps": 32, "wall_time": 30.0},
+                    {"timesteps": 64, "wall_time": 4.0}]  # fmt: skip
+    run["train_seconds"], run["resumed_from"] = 6.0, 32
+    (job_dir / "result.json").write_text(json.dumps(run))
+    _, entry = trained.export_agent(job_dir / "zoo" / f"{ENV_ID}.zip", "ppo", ENV_ID, "HEAD", COMMAND, "test grid",
+                                    tmp_path / "trained")  # fmt: skip
+    assert entry["train_seconds"] == 36.0 and entry["resumed_from"] == 32

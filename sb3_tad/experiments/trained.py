@@ -179,6 +179,21 @@ def _empty_optimizers(model: Any) -> None:
             recursive_getattr(model, name).state.clear()
 
 
+def whole_run_seconds(run: Mapping[str, Any]) -> float:
+    """Seconds the whole run trained, from a harness ``result.json``.
+
+    The harness's clock goes on across resumes, so ``train_seconds`` is the whole run; a run from a commit whose
+    clock restarted at each resume shows it as a drop of its curve's ``wall_time``, and each stretch before a drop
+    is then added, up to its last evaluation (steps redone after a stretch's last checkpoint are not counted).
+
+    :param run: the parsed ``result.json`` (``train_seconds`` and ``curve``)
+    :return: seconds of training of all its stretches
+    """
+    times = [float(point["wall_time"]) for point in run.get("curve", [])]
+    earlier = sum(before for before, after in zip(times, times[1:]) if after < before)
+    return earlier + float(run["train_seconds"])
+
+
 def export_agent(
     checkpoint: str | os.PathLike,
     algo: str,
@@ -272,7 +287,7 @@ def export_agent(
         "env_steps": int(run["timesteps"]),
         "seed": seed,
         **({"selection": selection} if selection else {}),
-        "train_seconds": float(run["train_seconds"]),
+        "train_seconds": whole_run_seconds(run),
         "resumed_from": int(run.get("resumed_from", 0)),
         "results": {split: _split_numbers(run["final"][split]) for split in ("train", "test")},
         # sb3_tad.experiments.jobs evaluates at 10_000 + seed, in default_n_envs(n_tasks x n_episodes) envs
