@@ -1,5 +1,5 @@
 #!/bin/bash
-# land.sh fwdback|cheetah: the report (--report-only --no-figures) over the live run folders, copied into results/.
+# land.sh fwdback|cheetah|vel|walker_wp|walker_sw: the report (--report-only --no-figures) over the live run folders, copied into results/.
 # Landed finished jobs missing from the live folders are reported from their landed copy.
 set -e
 M=/work/main; PY=$M/.venv/bin/python; R=$HOME/tad-runs
@@ -8,9 +8,15 @@ case $1 in
            args="--algos tad tad_sc dreamer sac recurrentppo_r -n 300000" ;;
   cheetah) dest=$M/results/cheetah_speed_500k; env=TadCheetahSpeed-v0; live="$R/grid-cheetah/jobs"
            args="--algos tad tad_sc dreamer sac sac_r planet" ;;
-  *) echo "usage: land.sh fwdback|cheetah"; exit 2 ;;
+  vel)     dest=$M/results/hc_vel_300k; env=TadHalfCheetahVel-v0; live="$R/grid-vel/jobs"
+           args="--algos tad tad_param dreamer recurrentppo_r" ;;
+  walker_wp) dest=$M/results/walker_walk_prostrate_300k; env=TadWalkerWalkProstrate-v0; live="$R/grid-walker-wp/jobs"
+           args="--algos tad dreamer sac" ;;
+  walker_sw) dest=$M/results/walker_stand_walk_300k; env=TadWalkerStandWalk-v0; live="$R/grid-walker-sw/jobs"
+           args="--algos tad dreamer sac" ;;
+  *) echo "usage: land.sh fwdback|cheetah|vel|walker_wp|walker_sw"; exit 2 ;;
 esac
-tmp=$R/land-$1; rm -rf $tmp; mkdir -p $tmp/jobs
+tmp=$R/land-$1; rm -rf $tmp; mkdir -p $tmp/jobs $dest/jobs
 for d in $live; do for j in $d/*; do [ -d $j ] && ln -s $j $tmp/jobs/; done; done
 for j in $dest/jobs/*; do n=$(basename $j); [ -e $tmp/jobs/$n ] || { [ -f $j/result.json ] && cp -r $j $tmp/jobs/; }; done
 cd $M

@@ -1,15 +1,17 @@
 #!/bin/bash
 # new_machine.sh: rebuild the grids' run folders after a machine replacement, from the repository alone.
 # Finished jobs (a landed result.json) are copied back so the grids skip them; unfinished ones restart from step 0.
-# Run from /work/main after `make venv`; then `bash ~/tad-runs/resume.sh`.
+# Run from /work/main after `make venv`; then `bash ~/tad-runs/resume.sh <minutes the session has left>`.
 set -e
 M=/work/main; R=/work/tad-runs
 cd $M
 [ -d ../grid-fb2 ] || git worktree add ../grid-fb2 6e452ee
 [ -d ../ladder21 ] || git worktree add ../ladder21 1df0b3f
-mkdir -p $R/grid-fwdback/a/jobs $R/grid-fwdback/b/jobs $R/grid-cheetah/jobs
+[ -d ../grid-vw ] || git worktree add --detach ../grid-vw 6edd727  # Vel and the Walker pairs
+mkdir -p $R/grid-fwdback/a/jobs $R/grid-fwdback/b/jobs $R/grid-cheetah/jobs $R/grid-vel/jobs $R/grid-walker-wp/jobs \
+  $R/grid-walker-sw/jobs
 [ -e $HOME/tad-runs ] || ln -s $R $HOME/tad-runs
-cp results/grid_scripts/*.sh $R/
+cp results/grid_scripts/*.sh results/grid_scripts/queue.txt $R/
 copy_finished() {  # copy_finished <landed jobs folder> <run folder for a job name> (a function of the name)
   for j in $1/*; do
     [ -f $j/result.json ] || continue
@@ -20,5 +22,12 @@ copy_finished() {  # copy_finished <landed jobs folder> <run folder for a job na
 }
 fwdback_half() { case $1 in tad_s*|dreamer_s*) echo $R/grid-fwdback/a ;; *) echo $R/grid-fwdback/b ;; esac; }
 cheetah() { echo $R/grid-cheetah; }
+vel() { echo $R/grid-vel; }
+walker_wp() { echo $R/grid-walker-wp; }
+walker_sw() { echo $R/grid-walker-sw; }
 copy_finished results/hc_fwd_back_300k/jobs fwdback_half
 copy_finished results/cheetah_speed_500k/jobs cheetah
+for d in hc_vel_300k:vel walker_walk_prostrate_300k:walker_wp walker_stand_walk_300k:walker_sw; do
+  [ -d results/${d%:*}/jobs ] && copy_finished results/${d%:*}/jobs ${d#*:}
+done
+true

@@ -1,4 +1,17 @@
 #!/bin/bash
+# resume.sh <minutes this session has left> | none: start the two slots of queue.sh in the background.
+# With minutes, a slot starts only jobs that can end before then (a machine replaced between sessions loses
+# the run of an unfinished job); with "none" (a run folder that outlives the session) every job is started.
+R=$HOME/tad-runs
 if pgrep -f "experiments.grid" >/dev/null; then echo "a grid is running; not starting"; exit 1; fi
-nohup bash $HOME/tad-runs/chain_m.sh > $HOME/tad-runs/chain.log 2>&1 &
-echo started
+case $1 in
+  none) end=$(( $(date +%s) + 10 * 365 * 86400 )) ;;
+  ''|*[!0-9]*) echo "usage: resume.sh <minutes this session has left> | none"; exit 2 ;;
+  *) end=$(( $(date +%s) + $1 * 60 )) ;;
+esac
+rm -rf $R/claims  # no grid runs, so no job is held
+for slot in slot1 slot2; do
+  nohup bash $R/queue.sh $slot $end >> $R/queue_$slot.log 2>&1 &
+  sleep 2  # the first slot claims first (claims are atomic either way)
+done
+echo "started; the slots end by $(date -d @$end '+%F %H:%M')"
