@@ -588,7 +588,9 @@ def shipped_report(env_id: str, folder: str | os.PathLike = TRAINED_DIR, n_episo
         "",
         f"What these agents are: {'; '.join(sources)}. Short runs on this CPU (state observations), not the paper's "
         f"budget ({PAPER_RESULTS.get(env_id, {}).get('budget', 'see SPEC-envs.md')}, 5 seeds); 'at training's end' is the "
-        "run's own final evaluation (same episode seeds, so the numbers agree). The issue-15 grids will replace them.",
+        "run's own final evaluation" + (
+            "; the table replays its episode seeds, so the two agree on the machine that trained the agent."
+            if n_episodes is None else f"; the table plays {n_episodes} episode(s) per task instead, so the two differ."),
     ])  # fmt: skip
 
 
