@@ -142,8 +142,8 @@ def test_demo_prints_the_shipped_table_beside_the_papers(capsys):
     out = capsys.readouterr().out
     assert "| TAD-CE |" in out and "| Dreamer |" in out and "| SAC |" in out
     assert "1455.8" in out and "127.4" in out and "1541.5" in out  # the paper's numbers (SPEC-envs.md)
-    # each shipped agent says where it comes from (a ladder run or a grid's best seed), and the line what the
-    # 'at training's end' column is beside a table of other episodes
+    # the note names every shipped agent's source (a ladder run or a grid's best seed) and says that this table's
+    # episodes are not the run's own evaluation, which the 'at training's end' column shows
     sources = {e["source"] for e in trained.read_metadata(trained.TRAINED_DIR, FWD_BACK).values()}
     note = out[out.index("What these agents are:"):]
     assert sources and all(src in note for src in sources), (sources, note)
