@@ -148,3 +148,25 @@ def test_demo_prints_the_shipped_table_beside_the_papers(capsys):
     note = out[out.index("What these agents are:"):]
     assert sources and all(src in note for src in sources), (sources, note)
     assert "not the paper's budget" in note and "1 episode(s) per task instead, so the two differ" in note
+
+
+def test_demo_note_by_default_says_the_table_replays_the_runs_own_evaluation(tmp_path):
+    folder = _copy(tmp_path)  # SAC alone: its 5 episodes per task take seconds
+    meta_path = folder / FWD_BACK / trained.METADATA
+    entry = json.loads(meta_path.read_text())["sac"]
+    meta_path.write_text(json.dumps({"sac": entry}))
+    report = trained.shipped_report(FWD_BACK, folder)
+    note = report[report.index("What these agents are:"):]
+    assert "the table replays its episode seeds, so the two agree" in note and "differ" not in note
+    header, row = (
+        [c.strip() for c in line.strip("| ").split("|")]
+        for line in report.splitlines() if line.startswith(("| agent |", "| SAC |"))
+    )  # fmt: skip
+    cells = dict(zip(header, row))
+    assert cells["agent"] == "SAC" and report.splitlines()[0].endswith(" 5 episode(s) per task:")  # the run's own
+    here = trained.machine()
+    if here != entry["reference"]["machine"]:
+        pytest.skip("returns recorded on another machine or library build: a rollout's floats drift there")
+    per_task = [float(cells[t]) for t in ("forward", "backward")]
+    assert per_task == pytest.approx(entry["reference"]["test"], abs=0.05)
+    assert float(cells["test (mean ± std)"].split(" ± ")[0]) == pytest.approx(float(cells["at training's end"]), abs=0.05)
