@@ -105,6 +105,14 @@ def test_a_shipped_agent_that_acts_otherwise_than_recorded_is_refused(tmp_path):
         trained.check_agent(folder, FWD_BACK, "sac", n_steps=2)
 
 
+def _skip_unless_recorded_here(ref):
+    """Exact returns hold only where the reference was recorded: skip elsewhere, naming what differs."""
+    here = trained.machine()
+    if here != ref["machine"]:
+        differ = {k: (ref["machine"].get(k), v) for k, v in here.items() if ref["machine"].get(k) != v}
+        pytest.skip(f"returns recorded on another machine or library build {differ}: a rollout's floats drift there")
+
+
 def test_evaluation_cli_reproduces_the_recorded_numbers(capsys):
     entry = trained.read_metadata(trained.TRAINED_DIR, FWD_BACK)["tad"]
     ev, ref = entry["evaluation"], entry["reference"]
@@ -115,10 +123,7 @@ def test_evaluation_cli_reproduces_the_recorded_numbers(capsys):
     assert "| **test** | **all 2 tasks** |" in capsys.readouterr().out
     returns = [t.mean for t in results["test"].tasks]
     assert len(returns) == len(ref["test"]) and np.all(np.isfinite(returns))
-    here = trained.machine()
-    if here != ref["machine"]:
-        differ = {k: (ref["machine"].get(k), v) for k, v in here.items() if ref["machine"].get(k) != v}
-        pytest.skip(f"returns recorded on another machine or library build {differ}: a rollout's floats drift there")
+    _skip_unless_recorded_here(ref)
     assert returns == pytest.approx(ref["test"], abs=1e-6)
 
 
@@ -164,9 +169,7 @@ def test_demo_note_by_default_says_the_table_replays_the_runs_own_evaluation(tmp
     )  # fmt: skip
     cells = dict(zip(header, row))
     assert cells["agent"] == "SAC" and report.splitlines()[0].endswith(" 5 episode(s) per task:")  # the run's own
-    here = trained.machine()
-    if here != entry["reference"]["machine"]:
-        pytest.skip("returns recorded on another machine or library build: a rollout's floats drift there")
+    _skip_unless_recorded_here(entry["reference"])
     per_task = [float(cells[t]) for t in ("forward", "backward")]
     assert per_task == pytest.approx(entry["reference"]["test"], abs=0.05)
     assert float(cells["test (mean ± std)"].split(" ± ")[0]) == pytest.approx(float(cells["at training's end"]), abs=0.05)
