@@ -12,20 +12,15 @@ mkdir -p $R/grid-fwdback/a/jobs $R/grid-fwdback/b/jobs $R/grid-cheetah/jobs $R/g
   $R/grid-walker-sw/jobs
 [ -e $HOME/tad-runs ] || ln -s $R $HOME/tad-runs
 cp results/grid_scripts/*.sh results/grid_scripts/queue.txt $R/
-copy_finished() {  # copy_finished <landed jobs folder> <run folder for a job name> (a function of the name)
+copy_finished() {  # copy_finished <landed jobs folder> <grid>: each finished job to the folder job.sh runs it in
   for j in $1/*; do
     [ -f $j/result.json ] || continue
-    n=$(basename $j); dest=$($2 $n)/jobs
+    n=$(basename $j); dest=$(dirname $(bash $R/job.sh --dir $2 ${n%_s*} ${n##*_s}))  # <algo>_s<seed>
     [ -e $dest/$n ] && continue
     cp -r $j $dest/ && echo "finished job $n -> $dest"
   done
 }
-fwdback_half() { case $1 in tad_s*|dreamer_s*) echo $R/grid-fwdback/a ;; *) echo $R/grid-fwdback/b ;; esac; }
-cheetah() { echo $R/grid-cheetah; }
-vel() { echo $R/grid-vel; }
-walker_wp() { echo $R/grid-walker-wp; }
-walker_sw() { echo $R/grid-walker-sw; }
-copy_finished results/hc_fwd_back_300k/jobs fwdback_half
+copy_finished results/hc_fwd_back_300k/jobs fwdback
 copy_finished results/cheetah_speed_500k/jobs cheetah
 for d in hc_vel_300k:vel walker_walk_prostrate_300k:walker_wp walker_stand_walk_300k:walker_sw; do
   [ -d results/${d%:*}/jobs ] && copy_finished results/${d%:*}/jobs ${d#*:}
