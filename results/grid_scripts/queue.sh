@@ -1,13 +1,16 @@
 #!/bin/bash
 # queue.sh <slot> <end>: one slot of the issue-15 grids. Runs the jobs of queue.txt in its order, one at a time:
 # the first one that is not finished, not claimed by the other slot, and whose estimated time left ends at least
-# MARGIN seconds before <end> (seconds since the epoch: when this session, and likely its machine, ends). A job
-# that cannot end in time is not started: on a machine replaced between sessions its run would be lost.
+# MARGIN seconds before <end> (seconds since the epoch: when this session, and likely its machine, ends). When no
+# job can end in time, the slot starts the first unfinished one anyway rather than stand idle: it runs on only
+# where the machine outlives the session (its checkpoints resume it there), and is lost, as the idle time, where not.
 slot=$1; end=$2; R=$HOME/tad-runs; MARGIN=${MARGIN:-600}
 log() { echo "[$(date +%H:%M:%S)] $slot: $*"; }
-declare -A said  # the jobs this slot has said it will not start (said once)
-while true; do
-  picked=""
+declare -A said  # the jobs this slot has said it will not start in time (said once)
+# pick <in_time>: start the first job of queue.txt that is free (and, with in_time=1, ends before <end>) and run it
+# to its end; returns 1 if no job was started.
+pick() {
+  local in_time=$1 hours grid algo seed d left
   while read -r hours grid algo seed _; do
     [[ -z $hours || $hours == \#* ]] && continue
     d=$($R/job.sh --dir $grid $algo $seed) || continue
@@ -18,14 +21,17 @@ import json, sys
 try: p = json.load(open('$d/progress.json')); done = min(p['timesteps'] / p['total'], 1.0)
 except (OSError, ValueError, KeyError, ZeroDivisionError): done = 0.0
 print(round($hours * 3600 * (1 - done)))")
-    if (( $(date +%s) + left + MARGIN > end )); then
-      [ -n "${said[$grid-$algo-$seed]}" ] || log "not starting $grid $algo s$seed: about $((left / 60)) min to run, the session ends at $(date -d @$end +%H:%M)"
+    if (( in_time && $(date +%s) + left + MARGIN > end )); then
+      [ -n "${said[$grid-$algo-$seed]}" ] || log "not starting $grid $algo s$seed in time: about $((left / 60)) min to run, the session ends at $(date -d @$end +%H:%M)"
       said[$grid-$algo-$seed]=1; continue
     fi
     mkdir -p $R/claims; mkdir $R/claims/$grid-$algo-$seed 2>/dev/null || continue
-    picked=1; log "start $grid $algo s$seed (about $((left / 60)) min)"
+    if (( in_time )); then log "start $grid $algo s$seed (about $((left / 60)) min)"
+    else log "start $grid $algo s$seed (about $((left / 60)) min, past the session's end: it runs on only if the machine outlives the session)"; fi
     $R/job.sh $grid $algo $seed >> $R/$slot.log 2>&1; log "end $grid $algo s$seed, rc $?"
-    break
+    return 0
   done < $R/queue.txt
-  [ -z "$picked" ] && { log "nothing left that ends in time"; exit 0; }
-done
+  return 1
+}
+while pick 1 || pick 0; do :; done
+log "nothing left to run"
