@@ -1,0 +1,76 @@
+#!/bin/bash
+# carry.sh save | restore | show: carry the unfinished jobs' latest checkpoints from one machine to the next, on
+# the branch tad-runs-carry of /work/main. Its one commit is replaced at each save (no history), so a clone fetches
+# only the current carry. save: one <grid folder>+<job>.tar.xz per unfinished job with a checkpoint past step 0
+# (its checkpoint.json, the folder it points at, curve.jsonl, zoo/, progress.json at the checkpoint), taken beside
+# running jobs (a checkpoint is complete once checkpoint.json points at it). restore: unpacks each carried job whose
+# live folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls it); the queue then
+# resumes them from their checkpoints.
+set -e
+M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry
+GRIDS="grid-fwdback/a grid-fwdback/b grid-cheetah grid-vel grid-walker-wp grid-walker-sw"
+steps() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['timesteps'])" "$1"; }
+
+save() {
+  local tmp; tmp=$(mktemp -d); trap "rm -rf $tmp" RETURN
+  local entries="" listing="" g j n folder try ok failed=""
+  for g in $GRIDS; do for j in $R/$g/jobs/*; do
+    [ -f $j/checkpoint.json ] && [ ! -f $j/result.json ] || continue
+    n=$(basename $j); ok=""
+    for try in 1 2 3; do  # a new checkpoint may replace the pointed-at folder while it is copied: take it again
+      rm -rf $tmp/stage; mkdir -p $tmp/stage/$n
+      cp $j/checkpoint.json $tmp/stage/$n/
+      folder=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['folder'])" $tmp/stage/$n/checkpoint.json)
+      cp -r $j/$folder $j/curve.jsonl $j/zoo $tmp/stage/$n/ 2>/dev/null || { sleep 5; continue; }
+      cmp -s $j/checkpoint.json $tmp/stage/$n/checkpoint.json && { ok=1; break; }
+    done
+    [ -n "$ok" ] || { echo "carry: $g/$n: no complete checkpoint could be taken"; failed=1; continue; }
+    [ "$(steps $tmp/stage/$n/checkpoint.json)" -gt 0 ] || continue
+    # progress.json at the checkpoint, so that the queue's estimate of the time left counts the carried part
+    [ -f $j/progress.json ] && python3 -c "
+import json, sys
+total = json.load(open(sys.argv[1]))['total']; steps = json.load(open(sys.argv[2]))['timesteps']
+json.dump({'timesteps': steps, 'total': total}, open(sys.argv[3], 'w'))" $j/progress.json $tmp/stage/$n/checkpoint.json \
+      $tmp/stage/$n/progress.json
+    local file=${g//\//+}+$n.tar.xz
+    tar -C $tmp/stage -cJf $tmp/$file $n
+    entries+="100644 blob $(git -C $M hash-object -w $tmp/$file)"$'\t'"$file"$'\n'
+    listing+="$g/$n at $(steps $tmp/stage/$n/checkpoint.json) steps, $(du -k $tmp/$file | cut -f1) KiB"$'\n'
+  done; done
+  if [ -n "$failed" ]; then echo "carry: branch $BRANCH left as it was; run save again"; return 1; fi
+  if [ -z "$entries" ]; then
+    git -C $M branch -D $BRANCH 2>/dev/null && echo "carry: nothing unfinished; branch $BRANCH deleted" || echo "carry: nothing unfinished"
+    return
+  fi
+  local tree commit
+  tree=$(printf "%s" "$entries" | git -C $M mktree)
+  commit=$(printf "carry of the unfinished grid jobs, %s\n\n%s" "$(date '+%F %H:%M')" "$listing" | git -C $M commit-tree $tree)
+  git -C $M branch -f $BRANCH $commit
+  printf "carry: %s on branch %s\n%s" "$commit" $BRANCH "$listing"
+}
+
+restore() {
+  if pgrep -f -- "experiments.grid.*--out $R/" >/dev/null; then echo "carry: a grid runs in $R; not restoring"; exit 1; fi
+  git -C $M rev-parse -q --verify $BRANCH >/dev/null || { echo "carry: no branch $BRANCH; nothing to restore"; return; }
+  local tmp; tmp=$(mktemp -d); trap "rm -rf $tmp" RETURN
+  local file g n live carried
+  for file in $(git -C $M ls-tree --name-only $BRANCH); do
+    g=${file%+*}; g=${g//+//}; n=${file##*+}; n=${n%.tar.xz}; live=$R/$g/jobs/$n
+    rm -rf $tmp/x; mkdir -p $tmp/x
+    git -C $M cat-file blob $BRANCH:$file | tar -C $tmp/x -xJf -
+    carried=$(steps $tmp/x/$n/checkpoint.json)
+    if [ -f $live/result.json ]; then echo "carry: $g/$n finished here; skipped"; continue; fi
+    if [ -f $live/checkpoint.json ] && [ "$(steps $live/checkpoint.json)" -ge $carried ]; then
+      echo "carry: $g/$n is at or past the carry here; skipped"; continue
+    fi
+    mkdir -p $R/$g/jobs; rm -rf $live; mv $tmp/x/$n $live
+    echo "carry: $g/$n restored at $carried steps"
+  done
+}
+
+case $1 in
+  save) save ;;
+  restore) restore ;;
+  show) git -C $M log -1 --format=%B $BRANCH 2>/dev/null || echo "carry: no branch $BRANCH" ;;
+  *) echo "usage: carry.sh save | restore | show"; exit 2 ;;
+esac
