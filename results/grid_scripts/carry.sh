@@ -21,7 +21,7 @@ save() {
       rm -rf $tmp/stage; mkdir -p $tmp/stage/$n
       cp $j/checkpoint.json $tmp/stage/$n/
       folder=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['folder'])" $tmp/stage/$n/checkpoint.json)
-      cp -r $j/$folder $j/curve.jsonl $j/zoo $tmp/stage/$n/ 2>/dev/null || { sleep 5; continue; }
+      cp -r $j/$folder $j/curve.jsonl $j/zoo $tmp/stage/$n/ 2>/dev/null || { sleep ${CARRY_RETRY_WAIT:-5}; continue; }
       cmp -s $j/checkpoint.json $tmp/stage/$n/checkpoint.json && { ok=1; break; }
     done
     [ -n "$ok" ] || { echo "carry: $g/$n: no complete checkpoint could be taken"; failed=1; continue; }

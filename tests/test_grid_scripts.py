@@ -1,0 +1,155 @@
+"""The issue-15 grids' run scripts (``results/grid_scripts/``): the queue's order and the checkpoint carry.
+
+They run in a fake ``$HOME`` with a fake ``job.sh`` (the queue) or a throwaway git repository (the carry), so no
+grid trains here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "results" / "grid_scripts"
+
+pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("git") is None, reason="needs bash, git")
+
+
+def _run(script: str, *args: str, home: Path, **env: str) -> subprocess.CompletedProcess:
+    full_env = {
+        **os.environ, "HOME": str(home), "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+        "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t", **env,
+    }
+    return subprocess.run(["bash", str(home / "tad-runs" / script), *args], env=full_env, capture_output=True,
+                          text=True, timeout=120)
+
+
+# A job.sh that "trains" a job by writing its result.json and records the order it ran in.
+FAKE_JOB = """#!/bin/bash
+[ "$1" = --dir ] && { echo $HOME/tad-runs/jobs/$3_s$4; exit 0; }
+mkdir -p $HOME/tad-runs/jobs/$2_s$3; echo $2_s$3 >> $HOME/tad-runs/order.txt
+echo '{}' > $HOME/tad-runs/jobs/$2_s$3/result.json
+"""
+
+
+def _queue_home(tmp_path: Path, queue: str) -> Path:
+    runs = tmp_path / "tad-runs"
+    runs.mkdir()
+    shutil.copy(SCRIPTS / "queue.sh", runs)
+    (runs / "job.sh").write_text(FAKE_JOB)
+    (runs / "job.sh").chmod(0o755)
+    (runs / "queue.txt").write_text(queue)
+    return tmp_path
+
+
+def test_queue_runs_jobs_that_end_in_time_first_then_the_rest(tmp_path):
+    home = _queue_home(tmp_path, "# hours grid algo seed\n0.01 g short 0\n5 g long 0\n0.01 g short 1\n5 g long 1\n")
+    (home / "tad-runs" / "jobs" / "long_s1").mkdir(parents=True)
+    (home / "tad-runs" / "jobs" / "long_s1" / "result.json").write_text("{}")  # finished: never run again
+    end = int(time.time()) + 3600  # the short jobs fit before it, the 5-hour one does not
+    out = _run("queue.sh", "slot1", str(end), home=home)
+    assert out.returncode == 0, out.stderr
+    assert (home / "tad-runs" / "order.txt").read_text().split() == ["short_s0", "short_s1", "long_s0"]
+    assert "not starting g long s0 in time" in out.stdout
+    assert "past the session's end" in out.stdout
+
+
+def test_queue_skips_a_job_the_other_slot_holds(tmp_path):
+    home = _queue_home(tmp_path, "0.01 g a 0\n0.01 g b 0\n")
+    (home / "tad-runs" / "claims" / "g-a-0").mkdir(parents=True)
+    out = _run("queue.sh", "slot2", str(int(time.time()) + 3600), home=home)
+    assert out.returncode == 0, out.stderr
+    assert (home / "tad-runs" / "order.txt").read_text().split() == ["b_s0"]
+
+
+def _carry_home(tmp_path: Path) -> tuple[Path, Path]:
+    runs = tmp_path / "tad-runs"
+    runs.mkdir()
+    shutil.copy(SCRIPTS / "carry.sh", runs)
+    repo = tmp_path / "repo"
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    return tmp_path, repo
+
+
+def _job(runs: Path, grid: str, name: str, steps: int, *, finished: bool = False) -> Path:
+    job = runs / grid / "jobs" / name
+    (job / f"ckpt_{steps}").mkdir(parents=True)
+    (job / f"ckpt_{steps}" / "model.zip").write_bytes(os.urandom(2048))
+    (job / "zoo").mkdir()
+    (job / "zoo" / "0.monitor.csv").write_text("r,l,t\n")
+    (job / "curve.jsonl").write_text('{"timesteps": 0}\n')
+    (job / "checkpoint.json").write_text(json.dumps({"folder": f"ckpt_{steps}", "timesteps": steps, "curve_points": 1}))
+    (job / "progress.json").write_text(json.dumps({"timesteps": steps + 1234, "total": 300000}))
+    (job / "ckpt_99.tmp").mkdir()  # a checkpoint being written: not part of the carry
+    if finished:
+        (job / "result.json").write_text("{}")
+    return job
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_carry_round_trip_restores_the_checkpoint_and_skips_finished_and_fresh_jobs(tmp_path):
+    home, repo = _carry_home(tmp_path)
+    runs = home / "tad-runs"
+    job = _job(runs, "grid-fwdback/a", "dreamer_s2", 20000)
+    _job(runs, "grid-vel", "tad_s0", 0)  # only the step-0 checkpoint: nothing to carry
+    _job(runs, "grid-vel", "tad_s1", 10000, finished=True)
+    expected = {k: v for k, v in _tree(job).items() if not k.startswith("ckpt_99.tmp") and k != "progress.json"}
+
+    saved = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo))
+    assert saved.returncode == 0, saved.stderr
+    files = subprocess.run(["git", "-C", str(repo), "ls-tree", "--name-only", "tad-runs-carry"], capture_output=True,
+                           text=True, check=True).stdout.split()
+    assert files == ["grid-fwdback+a+dreamer_s2.tar.xz"]
+
+    shutil.rmtree(runs / "grid-fwdback")  # the next machine has no run folder
+    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
+    assert restored.returncode == 0, restored.stderr
+    tree = _tree(job)
+    # the progress is the checkpoint's, so that the queue counts the carried steps as done
+    assert json.loads(tree.pop("progress.json")) == {"timesteps": 20000, "total": 300000}
+    assert tree == expected
+
+    # a live folder at or past the carry is left alone
+    (job / "curve.jsonl").write_text("newer\n")
+    again = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
+    assert "at or past the carry here; skipped" in again.stdout
+    assert (job / "curve.jsonl").read_text() == "newer\n"
+
+
+def test_carry_keeps_the_last_carry_when_a_checkpoint_cannot_be_taken(tmp_path):
+    home, repo = _carry_home(tmp_path)
+    runs = home / "tad-runs"
+    job = _job(runs, "grid-cheetah", "tad_s0", 10000)
+    assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
+    before = subprocess.run(["git", "-C", str(repo), "rev-parse", "tad-runs-carry"], capture_output=True, text=True,
+                            check=True).stdout
+    # checkpoint.json points at a folder that is gone (a broken run folder): the save refuses to replace the carry
+    shutil.rmtree(job / "ckpt_10000")
+    (job / "checkpoint.json").write_text(json.dumps({"folder": "ckpt_20000", "timesteps": 20000, "curve_points": 1}))
+    failed = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo), CARRY_RETRY_WAIT="0")
+    assert failed.returncode != 0
+    assert "no complete checkpoint could be taken" in failed.stdout
+    after = subprocess.run(["git", "-C", str(repo), "rev-parse", "tad-runs-carry"], capture_output=True, text=True,
+                           check=True).stdout
+    assert after == before
+
+
+def test_carry_deletes_the_branch_once_nothing_is_unfinished(tmp_path):
+    home, repo = _carry_home(tmp_path)
+    runs = home / "tad-runs"
+    job = _job(runs, "grid-vel", "tad_s0", 10000)
+    assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
+    (job / "result.json").write_text("{}")
+    done = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo))
+    assert done.returncode == 0, done.stderr
+    branches = subprocess.run(["git", "-C", str(repo), "branch", "--list", "tad-runs-carry"], capture_output=True,
+                              text=True, check=True).stdout
+    assert branches.strip() == ""
