@@ -1,11 +1,11 @@
 #!/bin/bash
-# carry.sh save | restore | show: carry the unfinished jobs' latest checkpoints from one machine to the next, on
-# the branch tad-runs-carry of /work/main. Its one commit is replaced at each save (no history), so a clone fetches
-# only the current carry. save: one <grid folder>+<job>.tar.xz per unfinished job with a checkpoint past step 0
-# (its checkpoint.json, the folder it points at, curve.jsonl, zoo/, progress.json at the checkpoint), taken beside
-# running jobs (a checkpoint is complete once checkpoint.json points at it). restore: unpacks each carried job whose
-# live folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls it); the queue then
-# resumes them from their checkpoints.
+# carry.sh save | restore | every <minutes> | show: carry the unfinished jobs' latest checkpoints from one machine
+# to the next, on the branch tad-runs-carry of /work/main. Its one commit is replaced at each save (no history), so
+# a clone fetches only the current carry. save: one <grid folder>+<job>.tar.xz per unfinished job with a checkpoint
+# past step 0 (its checkpoint.json, the folder it points at, curve.jsonl, zoo/, progress.json at the checkpoint),
+# taken beside running jobs (a checkpoint is complete once checkpoint.json points at it). restore: unpacks each
+# carried job whose live folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls
+# it); the queue then resumes them from their checkpoints.
 set -e
 M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry
 GRIDS="grid-fwdback/a grid-fwdback/b grid-cheetah grid-vel grid-walker-wp grid-walker-sw"
@@ -71,6 +71,9 @@ restore() {
 case $1 in
   save) save ;;
   restore) restore ;;
+  every)  # every <minutes>: save, again and again (a session cut off before its stop keeps the last one)
+    [[ $2 =~ ^[0-9]+$ ]] || { echo "usage: carry.sh every <minutes>"; exit 2; }
+    while sleep $(( $2 * 60 )); do echo "[$(date +%H:%M:%S)]"; save || true; done ;;
   show) git -C $M log -1 --format=%B $BRANCH 2>/dev/null || echo "carry: no branch $BRANCH" ;;
-  *) echo "usage: carry.sh save | restore | show"; exit 2 ;;
+  *) echo "usage: carry.sh save | restore | every <minutes> | show"; exit 2 ;;
 esac
