@@ -9,10 +9,12 @@
 set -e
 M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry
 GRIDS="grid-fwdback/a grid-fwdback/b grid-cheetah grid-vel grid-walker-wp grid-walker-sw"
-steps() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['timesteps'])" "$1"; }
+TMP=$(mktemp -d); trap 'rm -rf $TMP' EXIT  # one scratch folder per process, removed however it ends
+field() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$1" "$2"; }  # <json> <key>
+steps() { field "$1" timesteps; }
 
 save() {
-  local tmp; tmp=$(mktemp -d); trap "rm -rf $tmp" RETURN
+  local tmp=$TMP/save; rm -rf $tmp; mkdir $tmp
   local entries="" listing="" g j n folder try ok failed=""
   for g in $GRIDS; do for j in $R/$g/jobs/*; do
     [ -f $j/checkpoint.json ] && [ ! -f $j/result.json ] || continue
@@ -20,7 +22,7 @@ save() {
     for try in 1 2 3; do  # a new checkpoint may replace the pointed-at folder while it is copied: take it again
       rm -rf $tmp/stage; mkdir -p $tmp/stage/$n
       cp $j/checkpoint.json $tmp/stage/$n/
-      folder=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['folder'])" $tmp/stage/$n/checkpoint.json)
+      folder=$(field $tmp/stage/$n/checkpoint.json folder)
       cp -r $j/$folder $j/curve.jsonl $j/zoo $tmp/stage/$n/ 2>/dev/null || { sleep ${CARRY_RETRY_WAIT:-5}; continue; }
       cmp -s $j/checkpoint.json $tmp/stage/$n/checkpoint.json && { ok=1; break; }
     done
@@ -52,7 +54,7 @@ json.dump({'timesteps': steps, 'total': total}, open(sys.argv[3], 'w'))" $j/prog
 restore() {
   if pgrep -f -- "experiments.grid.*--out $R/" >/dev/null; then echo "carry: a grid runs in $R; not restoring"; exit 1; fi
   git -C $M rev-parse -q --verify $BRANCH >/dev/null || { echo "carry: no branch $BRANCH; nothing to restore"; return; }
-  local tmp; tmp=$(mktemp -d); trap "rm -rf $tmp" RETURN
+  local tmp=$TMP/restore; rm -rf $tmp; mkdir $tmp
   local file g n live carried
   for file in $(git -C $M ls-tree --name-only $BRANCH); do
     g=${file%+*}; g=${g//+//}; n=${file##*+}; n=${n%.tar.xz}; live=$R/$g/jobs/$n
