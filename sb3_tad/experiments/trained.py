@@ -83,6 +83,10 @@ PAPER_RESULTS: dict[str, dict[str, Any]] = {
         "budget": "1e7 env steps",
         "returns": {"TAD-CE": 1455.8, "TAD-SC": 1541.5, "Dreamer": 127.4, "VariBAD": 1177.5},
     },
+    "TadCheetahSpeed-v0": {  # its test tasks' returns (the table evaluates the test split)
+        "budget": "1e6 env steps, pixels",
+        "returns": {"TAD-CE": 909.8, "TAD-SC": 906.7, "Dreamer": 3.0},
+    },
 }
 
 
