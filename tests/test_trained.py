@@ -173,3 +173,10 @@ def test_demo_note_by_default_says_the_table_replays_the_runs_own_evaluation(tmp
     per_task = [float(cells[t]) for t in ("forward", "backward")]
     assert per_task == pytest.approx(entry["reference"]["test"], abs=0.05)
     assert float(cells["test (mean ± std)"].split(" ± ")[0]) == pytest.approx(float(cells["at training's end"]), abs=0.05)
+
+
+def test_cheetah_speed_table_sets_the_shipped_agent_beside_the_papers_test_returns():
+    report = trained.shipped_report("TadCheetahSpeed-v0", trained.TRAINED_DIR, n_episodes=1)
+    assert "paper (1e6 env steps, pixels, 5 seeds)" in report
+    for label, value in (("TAD-CE", "909.8"), ("TAD-SC", "906.7"), ("Dreamer", "3.0")):
+        assert f"| {label} (not shipped) |" in report and report.count(value) >= 1, (label, report)
