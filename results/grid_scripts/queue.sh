@@ -1,20 +1,22 @@
 #!/bin/bash
 # queue.sh <slot> <end>: one slot of the issue-15 grids. Runs the jobs of queue.txt in its order, one at a time:
 # the first one that is not finished, not claimed by the other slot, and whose estimated time left ends at least
-# MARGIN seconds before <end> (seconds since the epoch: when this session, and likely its machine, ends). When no
+# MARGIN seconds before <end> (seconds since the epoch: when this session, and likely its machine, ends), a job
+# already under way (one with a progress.json) before any fresh one, so that results land and the carry shrinks. When no
 # job can end in time, the slot starts the first unfinished one anyway rather than stand idle: it runs on only
 # where the machine outlives the session (its checkpoints resume it there), and is lost, as the idle time, where not.
 slot=$1; end=$2; R=$HOME/tad-runs; MARGIN=${MARGIN:-600}
 log() { echo "[$(date +%H:%M:%S)] $slot: $*"; }
 declare -A said  # the jobs this slot has said it will not start in time (said once)
-# pick <in_time>: start the first job of queue.txt that is free (and, with in_time=1, ends before <end>) and run it
-# to its end; returns 1 if no job was started.
+# pick <in_time> [started]: start the first job of queue.txt that is free (with in_time=1, one that ends before <end>;
+# with started=1, one already under way) and run it to its end; returns 1 if no job was started.
 pick() {
-  local in_time=$1 hours grid algo seed d left
+  local in_time=$1 started=${2:-0} hours grid algo seed d left
   while read -r hours grid algo seed _; do
     [[ -z $hours || $hours == \#* ]] && continue
     d=$($R/job.sh --dir $grid $algo $seed) || continue
     [ -f $d/result.json ] && continue
+    (( started )) && [ ! -f $d/progress.json ] && continue
     # time left: the estimate times the part of the budget still to run (progress.json of a resumable job)
     left=$(python3 -c "
 import json, sys
@@ -22,7 +24,7 @@ try: p = json.load(open('$d/progress.json')); done = min(p['timesteps'] / p['tot
 except (OSError, ValueError, KeyError, ZeroDivisionError): done = 0.0
 print(round($hours * 3600 * (1 - done)))")
     if (( in_time && $(date +%s) + left + MARGIN > end )); then
-      [ -n "${said[$grid-$algo-$seed]}" ] || log "not starting $grid $algo s$seed in time: about $((left / 60)) min to run, the session ends at $(date -d @$end +%H:%M)"
+      (( started )) || [ -n "${said[$grid-$algo-$seed]}" ] || log "not starting $grid $algo s$seed in time: about $((left / 60)) min to run, the session ends at $(date -d @$end +%H:%M)"
       said[$grid-$algo-$seed]=1; continue
     fi
     mkdir -p $R/claims; mkdir $R/claims/$grid-$algo-$seed 2>/dev/null || continue
@@ -33,5 +35,5 @@ print(round($hours * 3600 * (1 - done)))")
   done < $R/queue.txt
   return 1
 }
-while pick 1 || pick 0; do :; done
+while pick 1 1 || pick 1 || pick 0; do :; done
 log "nothing left to run"
