@@ -427,6 +427,40 @@ def test_speed_vs_time_per_task(tmp_path):
         plots.speed_traces(model, toy, split="test")
 
 
+def test_height_vs_time_per_task(tmp_path):
+    model = ConstantSpeed(toy().observation_space)
+    traces = plots.height_traces(model, toy, split="test", height_fn=lambda env: 2.0 * env._v)
+    assert list(traces) == [f"speed={v:g}" for v in TEST_SPEEDS]
+    for trace in traces.values():
+        np.testing.assert_allclose(trace["height"], [0.8] * 20, atol=1e-6)
+    assert _is_png(plots.plot_height_vs_time(traces, tmp_path / "height.png"))
+    with pytest.raises(ValueError, match="torso_height"):
+        plots.height_traces(model, toy, split="test")
+
+
+class NoTorque:
+    """A "model" that applies no torque: the walker, started upright, falls."""
+
+    def __init__(self, observation_space, n_actions):
+        self.observation_space, self.n_actions = observation_space, n_actions
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        return np.zeros((len(obs), self.n_actions), np.float32), None
+
+
+def test_height_reads_the_walkers_torso():
+    import gymnasium as gym
+
+    env = gym.make("TadWalkerWalkProstrate-v0")
+    model = NoTorque(env.observation_space, env.action_space.shape[0])
+    env.close()
+    traces = plots.height_traces(model, "TadWalkerWalkProstrate-v0", split="test", max_steps=30)
+    assert list(traces) == ["walk", "prostrate"]
+    for trace in traces.values():
+        assert trace["height"].shape == (30,)
+        assert 1.0 < trace["height"][0] < 1.5 and trace["height"][-1] < trace["height"][0]  # starts upright
+
+
 def _tiny_tad(env):
     from sb3_tad.tad import TAD
 

@@ -4,6 +4,8 @@
   (what :mod:`sb3_tad.experiments.grid` writes as ``learning_curves.png``);
 * :func:`speed_traces` + :func:`plot_speed_vs_time`: the agent's speed per step in each task, with
   the task's target speed dashed (the paper's "speed vs timestep" figure);
+* :func:`height_traces` + :func:`plot_height_vs_time`: the walker's torso height per step in each task (what tells
+  walking from lying down on the walker pairs);
 * :func:`collect_latents` + :func:`plot_latent_embedding`: a 2-D t-SNE / PCA of the recurrent state
   coloured by task (the paper's t-SNE figure). For TAD the state is the world model's ``[h, s]``;
   any recurrent SB3 model works (RecurrentPPO: its LSTM hidden state);
@@ -14,6 +16,7 @@
 Command line (a saved run, found like ``python -m sb3_tad.experiments.evaluation`` finds it)::
 
     python -m sb3_tad.experiments.plots speed   --algo tad --env TadCheetahSpeed-v0 -f logs --out speed.png
+    python -m sb3_tad.experiments.plots height  --algo tad --env TadWalkerWalkProstrate-v0 -f logs --out height.png
     python -m sb3_tad.experiments.plots latents --algo tad --env TadCheetahSpeed-v0 -f logs --out tsne.png
     python -m sb3_tad.experiments.plots frames  --algo tad --env TadCheetahSpeed-v0 -f logs --out frames.png
 """
@@ -192,6 +195,34 @@ class SpeedInfoWrapper(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+def _info_traces(
+    model: BaseAlgorithm,
+    env: EnvSpec,
+    split: str,
+    key: str,
+    wrap_one: Callable[[gym.Env], gym.Env],
+    max_steps: int | None,
+    deterministic: bool,
+    seed: int,
+    env_kwargs: Mapping[str, Any] | None,
+    wrapper_class: Callable[[gym.Env], gym.Env] | None,
+    vec_normalize: Any,
+) -> tuple[list[Any], dict[int, np.ndarray]]:
+    """``info[key]`` at every step of one zero-shot episode per task; ``wrap_one`` adds the key to each env."""
+
+    def wrap(e: gym.Env) -> gym.Env:
+        return wrap_one(wrapper_class(e) if wrapper_class is not None else e)
+
+    values: dict[int, list[float]] = {}
+
+    def on_step(step: int, active: np.ndarray, state: Any, infos: Sequence[dict[str, Any]]) -> None:
+        for i in np.flatnonzero(active):
+            values.setdefault(int(i), []).append(float(infos[i][key]))
+
+    tasks = _rollout_per_task(model, env, split, on_step, max_steps, deterministic, seed, env_kwargs, wrap, vec_normalize)
+    return tasks, {k: np.asarray(values.get(k, [])) for k in range(len(tasks))}
+
+
 def speed_traces(
     model: BaseAlgorithm,
     env: EnvSpec,
@@ -209,40 +240,89 @@ def speed_traces(
     :return: task name -> ``{"speed": array (T,), "target": float or None}``; the target is the
         task's ``a`` / ``velocity`` parameter when it has one
     """
-
-    def wrap(e: gym.Env) -> gym.Env:
-        return SpeedInfoWrapper(wrapper_class(e) if wrapper_class is not None else e, speed_fn)
-
-    speeds: dict[int, list[float]] = {}
-
-    def on_step(step: int, active: np.ndarray, state: Any, infos: Sequence[dict[str, Any]]) -> None:
-        for i in np.flatnonzero(active):
-            speeds.setdefault(int(i), []).append(float(infos[i]["speed"]))
-
-    tasks = _rollout_per_task(model, env, split, on_step, max_steps, deterministic, seed, env_kwargs, wrap, vec_normalize)
+    tasks, speeds = _info_traces(model, env, split, "speed", lambda e: SpeedInfoWrapper(e, speed_fn), max_steps,
+                                 deterministic, seed, env_kwargs, wrapper_class, vec_normalize)
     out = {}
     for k, task in enumerate(tasks):
         target = next((float(task.params[key]) for key in SPEED_TARGET_KEYS if key in task.params), None)
-        out[task.name] = {"speed": np.asarray(speeds.get(k, [])), "target": target}
+        out[task.name] = {"speed": speeds[k], "target": target}
     return out
+
+
+def _plot_vs_time(traces: Mapping[str, Mapping[str, Any]], key: str, path: str | os.PathLike, title: str) -> Path:
+    if not traces:
+        raise ValueError(f"no {key} traces to plot")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, trace in traces.items():
+        (line,) = ax.plot(np.arange(len(trace[key])), trace[key], label=name, linewidth=1.2)
+        if trace.get("target") is not None:
+            ax.axhline(trace["target"], color=line.get_color(), linestyle="--", linewidth=1)
+    ax.set_xlabel("time step")
+    ax.set_ylabel(key)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
 
 
 def plot_speed_vs_time(traces: Mapping[str, Mapping[str, Any]], path: str | os.PathLike, title: str | None = None) -> Path:
     """Speed against time step, one colour per task; the target speed dashed in the same colour."""
-    if not traces:
-        raise ValueError("no speed traces to plot")
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, trace in traces.items():
-        (line,) = ax.plot(np.arange(len(trace["speed"])), trace["speed"], label=name, linewidth=1.2)
-        if trace.get("target") is not None:
-            ax.axhline(trace["target"], color=line.get_color(), linestyle="--", linewidth=1)
-    ax.set_xlabel("time step")
-    ax.set_ylabel("speed")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title or "speed vs time step (dashed: target)")
-    return _save(fig, path)
+    return _plot_vs_time(traces, "speed", path, title or "speed vs time step (dashed: target)")
+
+
+# ----------------------------------------------------------------------------- torso height vs time
+def torso_height(env: gym.Env) -> float:
+    """dm_control's ``physics.torso_height()`` of an (unwrapped) env (the walker's)."""
+    physics = getattr(env, "physics", None)
+    if physics is None or not hasattr(physics, "torso_height"):
+        raise ValueError(f"cannot read a torso height from {env}: no physics.torso_height() (dm_control's walker); "
+                         "pass height_fn")
+    return float(physics.torso_height())
+
+
+class HeightInfoWrapper(gym.Wrapper):
+    """Adds ``info["height"]``, read right after each step (before a VecEnv's auto-reset).
+
+    :param env: the env
+    :param height_fn: ``f(unwrapped env) -> float``; default :func:`torso_height`
+    """
+
+    def __init__(self, env: gym.Env, height_fn: Callable[[gym.Env], float] | None = None) -> None:
+        super().__init__(env)
+        self.height_fn = height_fn or torso_height
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info = dict(info)
+        info["height"] = float(self.height_fn(self.env.unwrapped))
+        return obs, reward, terminated, truncated, info
+
+
+def height_traces(
+    model: BaseAlgorithm,
+    env: EnvSpec,
+    split: str = "test",
+    max_steps: int | None = None,
+    deterministic: bool = True,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+    wrapper_class: Callable[[gym.Env], gym.Env] | None = None,
+    height_fn: Callable[[gym.Env], float] | None = None,
+    vec_normalize: Any = None,
+) -> dict[str, dict[str, Any]]:
+    """The torso height at every step of one zero-shot episode per task.
+
+    :return: task name -> ``{"height": array (T,)}``
+    """
+    tasks, heights = _info_traces(model, env, split, "height", lambda e: HeightInfoWrapper(e, height_fn), max_steps,
+                                  deterministic, seed, env_kwargs, wrapper_class, vec_normalize)
+    return {task.name: {"height": heights[k]} for k, task in enumerate(tasks)}
+
+
+def plot_height_vs_time(traces: Mapping[str, Mapping[str, Any]], path: str | os.PathLike, title: str | None = None) -> Path:
+    """Torso height against time step, one colour per task."""
+    return _plot_vs_time(traces, "height", path, title or "torso height vs time step")
 
 
 # ----------------------------------------------------------------------------- latent embedding
@@ -339,9 +419,9 @@ def plot_latent_embedding(
 
 # ----------------------------------------------------------------------------- command line
 def main(argv: Sequence[str] | None = None) -> Path:
-    """Draw a figure of a saved run: ``speed``, ``latents`` or ``frames``."""
+    """Draw a figure of a saved run: ``speed``, ``height``, ``latents`` or ``frames``."""
     parser = argparse.ArgumentParser(prog="python -m sb3_tad.experiments.plots", description=main.__doc__)
-    parser.add_argument("figure", choices=["speed", "latents", "frames"])
+    parser.add_argument("figure", choices=["speed", "height", "latents", "frames"])
     parser.add_argument("--algo", required=True)
     parser.add_argument("--env", required=True)
     parser.add_argument("--model", default=None, help="a .zip (default: found in the rl_zoo3 log folder)")
@@ -364,6 +444,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
         traces = speed_traces(model, args.env, args.split, args.max_steps, wrapper_class=kw["wrapper_class"],
                               vec_normalize=kw["vec_normalize"], **common)
         path = plot_speed_vs_time(traces, args.out, title=f"{args.algo} on {args.env} ({args.split})")
+    elif args.figure == "height":
+        traces = height_traces(model, args.env, args.split, args.max_steps, wrapper_class=kw["wrapper_class"],
+                               vec_normalize=kw["vec_normalize"], **common)
+        path = plot_height_vs_time(traces, args.out, title=f"{args.algo} on {args.env} ({args.split})")
     elif args.figure == "latents":
         z, labels, names = collect_latents(model, args.env, args.split, max_steps=args.max_steps,
                                            wrapper_class=kw["wrapper_class"], vec_normalize=kw["vec_normalize"], **common)
