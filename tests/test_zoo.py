@@ -220,3 +220,8 @@ def test_launcher_defaults_to_one_torch_thread():
         assert argv[argv.index("--num-threads") + 1] == "1"
         argv = make_argv(["--algo", "tad", "--env", FAST_ID, "--num-threads", "-1"])  # the user's choice wins
         assert argv.count("--num-threads") == 1 and argv[argv.index("--num-threads") + 1] == "-1"
+
+
+def test_the_papers_methods_carry_the_papers_names_in_tables():
+    paper = {"tad": "TAD-CE", "tad_sc": "TAD-SC", "tad_param": "TAD-Continuous", "dreamer": "Dreamer", "planet": "PlaNet"}
+    assert {algo: zoo.LABELS[algo] for algo in paper} == paper

@@ -1,4 +1,4 @@
-# TAD-Param (TAD-Continuous): regress the task-parameter vector (info['task_vector']).
+# TAD-Continuous (zoo name tad_param): regress the task-parameter vector (info['task_vector']).
 # rl_zoo3 hyperparameters for every id of the tad_envs suite.
 #   python -m sb3_tad.experiments.zoo train --algo tad_param --env TadCheetahSpeed-v0 --seed 0
 # Budgets and sizes are chosen for a 2-core CPU; `# paper-scale:` notes the larger value.

@@ -58,7 +58,7 @@ ALGORITHMS: dict[str, str] = {
 LABELS: dict[str, str] = {
     "tad": "TAD-CE",
     "tad_sc": "TAD-SC",
-    "tad_param": "TAD-Param",
+    "tad_param": "TAD-Continuous",
     "dreamer": "Dreamer",
     "dreamer_r": "Dreamer w/ r",
     "planet": "PlaNet",
