@@ -6,6 +6,7 @@ import io
 import json
 import shutil
 import zipfile
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -180,3 +181,14 @@ def test_cheetah_speed_table_sets_the_shipped_agent_beside_the_papers_test_retur
     assert "paper (1e6 env steps, pixels, 5 seeds)" in report
     for label, value in (("TAD-CE", "909.8"), ("TAD-SC", "906.7"), ("Dreamer", "3.0")):
         assert f"| {label} (not shipped) |" in report and report.count(value) >= 1, (label, report)
+
+
+def test_a_table_of_many_tasks_gives_the_worst_and_best_task_instead_of_a_column_each():
+    tasks = [SimpleNamespace(name=f"velocity={v / 10:g}", mean=0.0 - v, zero_shot=[0.0]) for v in range(30)]
+    result = SimpleNamespace(split="test", tasks=tasks, mean=-14.5, std=8.7)
+    entry = {"label": "TAD-CE", "results": {"test": {"mean": -14.5}}, "env_steps": 300000, "seed": 0}
+    table = trained.format_shipped_table("TadHalfCheetahVel-v0", {"tad": (result, entry)})
+    header, _, row, *rest = table.splitlines()
+    assert header.startswith("| agent | worst of 30 tasks | best task | test (mean ± std) |")
+    assert row.startswith("| TAD-CE | -29.0 (velocity=2.9) | 0.0 (velocity=0) | -14.5 ± 8.7")
+    assert row.endswith("| -47.1 |") and any(line.startswith("| VariBAD (not shipped) |") for line in rest)

@@ -87,6 +87,10 @@ PAPER_RESULTS: dict[str, dict[str, Any]] = {
         "budget": "1e6 env steps, pixels",
         "returns": {"TAD-CE": 909.8, "TAD-SC": 906.7, "Dreamer": 3.0},
     },
+    "TadHalfCheetahVel-v0": {  # test tasks, as above; VariBAD's is its zero-shot test return
+        "budget": "1e7 env steps",
+        "returns": {"TAD-CE": -47.1, "TAD-SC": -49.6, "Dreamer": -169.4, "VariBAD": -58.4},
+    },
 }
 
 
@@ -551,13 +555,28 @@ def _order(algo: str) -> tuple[int, str]:
     return ({"tad": 0, "tad_sc": 1, "dreamer": 2, "dreamer_r": 3}.get(algo, 9), algo)
 
 
+#: Beyond this many tasks (Vel's 30 test goals) the shipped table gives each agent's worst and best task instead of
+#: a column per task.
+MAX_TASK_COLUMNS = 6
+
+
+def _task_cells(tasks: Sequence[Any]) -> list[str]:
+    if len(tasks) <= MAX_TASK_COLUMNS:
+        return [f"{t.mean:.1f}" for t in tasks]
+    worst, best = min(tasks, key=lambda t: t.mean), max(tasks, key=lambda t: t.mean)
+    return [f"{worst.mean:.1f} ({worst.name})", f"{best.mean:.1f} ({best.name})"]
+
+
 def format_shipped_table(env_id: str, evaluated: Mapping[str, tuple[Any, dict[str, Any]]]) -> str:
-    """Markdown: per algorithm, the per-task and mean zero-shot returns now, the run's own final numbers, the paper's."""
+    """Markdown: per algorithm, the per-task (past :data:`MAX_TASK_COLUMNS` tasks: the worst and the best task's)
+    and mean zero-shot returns now, the run's own final numbers, the paper's."""
     from sb3_tad.experiments.results import _pm
 
     paper = PAPER_RESULTS.get(env_id, {"budget": "", "returns": {}})
     first = next(iter(evaluated.values()))[0]
     task_names = [t.name for t in first.tasks]
+    if len(task_names) > MAX_TASK_COLUMNS:
+        task_names = [f"worst of {len(task_names)} tasks", "best task"]
     header = ["agent", *task_names, f"{first.split} (mean ± std)", "at training's end", "env steps", "run",
               f"paper ({paper['budget']}, 5 seeds)" if paper["budget"] else "paper"]  # fmt: skip
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -566,7 +585,7 @@ def format_shipped_table(env_id: str, evaluated: Mapping[str, tuple[Any, dict[st
         n = sum(len(t.zero_shot) for t in r.tasks)
         ref = entry["results"][r.split]["mean"]
         value = paper["returns"].get(entry["label"])
-        row = [entry["label"], *[f"{t.mean:.1f}" for t in r.tasks], _pm(r.mean, r.std, n), f"{ref:.1f}",
+        row = [entry["label"], *_task_cells(r.tasks), _pm(r.mean, r.std, n), f"{ref:.1f}",
                f"{entry['env_steps'] // 1000}k",
                ", ".join([f"seed {entry['seed']}", *([entry["selection"]] if entry.get("selection") else [])]),
                "—" if value is None else f"{value:.1f}"]  # fmt: skip
