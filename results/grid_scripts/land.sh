@@ -2,6 +2,7 @@
 # land.sh fwdback|cheetah|vel|walker_wp|walker_sw: the report (--report-only --no-figures) over the live run folders, copied into results/.
 # Landed finished jobs missing from the live folders are reported from their landed copy.
 set -e
+shopt -s nullglob  # an empty jobs folder (a first landing) loops over nothing
 M=/work/main; PY=$M/.venv/bin/python; R=$HOME/tad-runs
 case $1 in
   fwdback) dest=$M/results/hc_fwd_back_300k; env=TadHalfCheetahFwdBack-v0; live="$R/grid-fwdback/a/jobs $R/grid-fwdback/b/jobs"
