@@ -160,7 +160,22 @@ def _rollout_per_task(
 
 
 # ----------------------------------------------------------------------------- speed vs time
-class SpeedInfoWrapper(gym.Wrapper):
+class _StepInfoWrapper(gym.Wrapper):
+    """Adds ``info[key] = self._value(info)``, read right after each step (before a VecEnv's auto-reset)."""
+
+    key = ""
+
+    def _value(self, info: Mapping[str, Any]) -> float:
+        raise NotImplementedError
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info = dict(info)
+        info[self.key] = self._value(info)
+        return obs, reward, terminated, truncated, info
+
+
+class SpeedInfoWrapper(_StepInfoWrapper):
     """Adds ``info["speed"]``, read right after each step (before a VecEnv's auto-reset).
 
     The speed is ``info["x_velocity"]`` (Gymnasium MuJoCo), else dm_control's ``physics.speed()``
@@ -170,11 +185,13 @@ class SpeedInfoWrapper(gym.Wrapper):
     :param speed_fn: ``f(unwrapped env) -> float`` for envs none of the above covers
     """
 
+    key = "speed"
+
     def __init__(self, env: gym.Env, speed_fn: Callable[[gym.Env], float] | None = None) -> None:
         super().__init__(env)
         self.speed_fn = speed_fn
 
-    def _speed(self, info: Mapping[str, Any]) -> float:
+    def _value(self, info: Mapping[str, Any]) -> float:
         if self.speed_fn is not None:
             return float(self.speed_fn(self.env.unwrapped))
         if "x_velocity" in info:
@@ -188,11 +205,6 @@ class SpeedInfoWrapper(gym.Wrapper):
             "horizontal_velocity(); pass speed_fn"
         )
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info = dict(info)
-        info["speed"] = self._speed(info)
-        return obs, reward, terminated, truncated, info
 
 
 def _info_traces(
@@ -281,22 +293,21 @@ def torso_height(env: gym.Env) -> float:
     return float(physics.torso_height())
 
 
-class HeightInfoWrapper(gym.Wrapper):
+class HeightInfoWrapper(_StepInfoWrapper):
     """Adds ``info["height"]``, read right after each step (before a VecEnv's auto-reset).
 
     :param env: the env
     :param height_fn: ``f(unwrapped env) -> float``; default :func:`torso_height`
     """
 
+    key = "height"
+
     def __init__(self, env: gym.Env, height_fn: Callable[[gym.Env], float] | None = None) -> None:
         super().__init__(env)
         self.height_fn = height_fn or torso_height
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info = dict(info)
-        info["height"] = float(self.height_fn(self.env.unwrapped))
-        return obs, reward, terminated, truncated, info
+    def _value(self, info: Mapping[str, Any]) -> float:
+        return float(self.height_fn(self.env.unwrapped))
 
 
 def height_traces(
