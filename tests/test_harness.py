@@ -427,6 +427,22 @@ def test_speed_vs_time_per_task(tmp_path):
         plots.speed_traces(model, toy, split="test")
 
 
+def test_speed_against_target_averages_each_episodes_tail(tmp_path):
+    model = ConstantSpeed(toy().observation_space)
+    points = plots.speed_against_target(plots.speed_traces(model, toy, split="test", speed_fn=lambda env: env._v))
+    np.testing.assert_allclose(points["target"], TEST_SPEEDS)
+    np.testing.assert_allclose(points["speed"], 0.4, atol=1e-6)  # task-blind: a horizontal line
+    traces = {"ramp": {"speed": np.arange(10.0), "target": 3.0}, "no target": {"speed": np.ones(10), "target": None}}
+    points = plots.speed_against_target(traces, tail=0.3)
+    np.testing.assert_allclose([points["target"][0], points["speed"][0]], [3.0, 8.0])  # the mean of 7, 8, 9
+    np.testing.assert_allclose(points["std"], [np.std([7.0, 8.0, 9.0])])
+    assert _is_png(plots.plot_speed_vs_target(traces, tmp_path / "goal_speed.png"))
+    with pytest.raises(ValueError, match="no task has a target speed"):
+        plots.speed_against_target({"fwd": {"speed": np.ones(5), "target": None}})
+    with pytest.raises(ValueError, match="tail must be in"):
+        plots.speed_against_target(traces, tail=0.0)
+
+
 def test_height_vs_time_per_task(tmp_path):
     model = ConstantSpeed(toy().observation_space)
     traces = plots.height_traces(model, toy, split="test", height_fn=lambda env: 2.0 * env._v)

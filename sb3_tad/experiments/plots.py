@@ -4,6 +4,8 @@
   (what :mod:`sb3_tad.experiments.grid` writes as ``learning_curves.png``);
 * :func:`speed_traces` + :func:`plot_speed_vs_time`: the agent's speed per step in each task, with
   the task's target speed dashed (the paper's "speed vs timestep" figure);
+* :func:`plot_speed_vs_target`: the same traces as each task's settled speed against its target speed, one point
+  per task (the goal-velocity figure of meta-RL papers; HalfCheetah-Vel's 30 test goals);
 * :func:`height_traces` + :func:`plot_height_vs_time`: the walker's torso height per step in each task (what tells
   walking from lying down on the walker pairs);
 * :func:`collect_latents` + :func:`plot_latent_embedding`: a 2-D t-SNE / PCA of the recurrent state
@@ -16,6 +18,7 @@
 Command line (a saved run, found like ``python -m sb3_tad.experiments.evaluation`` finds it)::
 
     python -m sb3_tad.experiments.plots speed   --algo tad --env TadCheetahSpeed-v0 -f logs --out speed.png
+    python -m sb3_tad.experiments.plots goal-speed --algo tad --env TadHalfCheetahVel-v0 -f logs --out goal_speed.png
     python -m sb3_tad.experiments.plots height  --algo tad --env TadWalkerWalkProstrate-v0 -f logs --out height.png
     python -m sb3_tad.experiments.plots latents --algo tad --env TadCheetahSpeed-v0 -f logs --out tsne.png
     python -m sb3_tad.experiments.plots frames  --algo tad --env TadCheetahSpeed-v0 -f logs --out frames.png
@@ -283,6 +286,49 @@ def plot_speed_vs_time(traces: Mapping[str, Mapping[str, Any]], path: str | os.P
     return _plot_vs_time(traces, "speed", path, title or "speed vs time step (dashed: target)")
 
 
+def speed_against_target(traces: Mapping[str, Mapping[str, Any]], tail: float = 0.5) -> dict[str, np.ndarray]:
+    """Each task's mean speed over the last ``tail`` of its episode, beside its target speed.
+
+    The tail skips the start-up, where every agent accelerates from rest, so the number says which speed the
+    agent settles at: on a goal-velocity distribution, whether it inferred the task.
+
+    :param traces: :func:`speed_traces`'s output
+    :param tail: the part of each episode averaged, in ``(0, 1]``
+    :return: ``{"target": (n,), "speed": (n,), "std": (n,)}`` over the tasks that have a target, in order
+    """
+    if not 0.0 < tail <= 1.0:
+        raise ValueError(f"tail must be in (0, 1], got {tail}")
+    rows = [(t["target"], t["speed"][-max(1, int(round(tail * len(t["speed"])))):])
+            for t in traces.values() if t.get("target") is not None and len(t["speed"])]
+    if not rows:
+        raise ValueError("no task has a target speed (a, velocity, speed or goal_velocity parameter) to plot against")
+    return {"target": np.array([r[0] for r in rows], dtype=float), "speed": np.array([r[1].mean() for r in rows]),
+            "std": np.array([r[1].std() for r in rows])}
+
+
+def plot_speed_vs_target(traces: Mapping[str, Mapping[str, Any]], path: str | os.PathLike, title: str | None = None,
+                         tail: float = 0.5) -> Path:
+    """Settled speed (mean, with its std, over the last ``tail`` of the episode) against each task's target speed.
+
+    The diagonal is the perfect agent; a Markovian or task-blind policy draws a horizontal line.
+    """
+    points = speed_against_target(traces, tail)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5, 5))
+    lo = min(points["target"].min(), (points["speed"] - points["std"]).min(), 0.0)
+    hi = max(points["target"].max(), (points["speed"] + points["std"]).max())
+    ax.plot([lo, hi], [lo, hi], color="grey", linestyle="--", linewidth=1, label="speed = target")
+    ax.errorbar(points["target"], points["speed"], yerr=points["std"], fmt="o", markersize=4, capsize=2,
+                label=f"mean ± std over the last {tail:.0%} of the episode")
+    ax.set_xlabel("target speed")
+    ax.set_ylabel("speed")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "settled speed vs target speed")
+    return _save(fig, path)
+
+
 # ----------------------------------------------------------------------------- torso height vs time
 def torso_height(env: gym.Env) -> float:
     """dm_control's ``physics.torso_height()`` of an (unwrapped) env (the walker's)."""
@@ -430,9 +476,9 @@ def plot_latent_embedding(
 
 # ----------------------------------------------------------------------------- command line
 def main(argv: Sequence[str] | None = None) -> Path:
-    """Draw a figure of a saved run: ``speed``, ``height``, ``latents`` or ``frames``."""
+    """Draw a figure of a saved run: ``speed``, ``goal-speed``, ``height``, ``latents`` or ``frames``."""
     parser = argparse.ArgumentParser(prog="python -m sb3_tad.experiments.plots", description=main.__doc__)
-    parser.add_argument("figure", choices=["speed", "height", "latents", "frames"])
+    parser.add_argument("figure", choices=["speed", "goal-speed", "height", "latents", "frames"])
     parser.add_argument("--algo", required=True)
     parser.add_argument("--env", required=True)
     parser.add_argument("--model", default=None, help="a .zip (default: found in the rl_zoo3 log folder)")
@@ -451,10 +497,11 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
     model, kw = load_run(args.algo, args.env, args.model, args.folder, args.exp_id, args.load_best)
     common = {"seed": args.seed, "env_kwargs": kw["env_kwargs"]}
-    if args.figure == "speed":
+    if args.figure in ("speed", "goal-speed"):
         traces = speed_traces(model, args.env, args.split, args.max_steps, wrapper_class=kw["wrapper_class"],
                               vec_normalize=kw["vec_normalize"], **common)
-        path = plot_speed_vs_time(traces, args.out, title=f"{args.algo} on {args.env} ({args.split})")
+        draw = plot_speed_vs_time if args.figure == "speed" else plot_speed_vs_target
+        path = draw(traces, args.out, title=f"{args.algo} on {args.env} ({args.split})")
     elif args.figure == "height":
         traces = height_traces(model, args.env, args.split, args.max_steps, wrapper_class=kw["wrapper_class"],
                                vec_normalize=kw["vec_normalize"], **common)
