@@ -443,6 +443,14 @@ def test_speed_against_target_averages_each_episodes_tail(tmp_path):
         plots.speed_against_target(traces, tail=0.0)
 
 
+@pytest.mark.parametrize("figure", ["speed", "goal-speed"])
+def test_plots_cli_draws_a_shipped_agent(tmp_path, figure):
+    shipped = Path(__file__).resolve().parents[1] / "trained" / "TadHalfCheetahVel-v0" / "tad.zip"
+    out = tmp_path / f"{figure}.png"
+    assert plots.main([figure, "--algo", "tad", "--env", "TadHalfCheetahVel-v0", "--model", str(shipped),
+                       "--max-steps", "5", "--out", str(out)]) == out and _is_png(out)
+
+
 def test_height_vs_time_per_task(tmp_path):
     model = ConstantSpeed(toy().observation_space)
     traces = plots.height_traces(model, toy, split="test", height_fn=lambda env: 2.0 * env._v)
