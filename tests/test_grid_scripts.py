@@ -67,14 +67,16 @@ def test_queue_skips_a_job_the_other_slot_holds(tmp_path):
     assert (home / "tad-runs" / "order.txt").read_text().split() == ["b_s0"]
 
 
-def test_queue_takes_a_job_under_way_before_a_fresh_one_ahead_of_it(tmp_path):
-    home = _queue_home(tmp_path, "0.01 g fresh 0\n5 g long 0\n0.01 g begun 0\n0.01 g fresh 1\n")
+def test_queue_resumes_the_jobs_under_way_before_fresh_ones_ahead_of_them(tmp_path):
+    home = _queue_home(tmp_path, "0.01 g fresh 0\n5 g long 0\n0.01 g begun 0\n0.01 g fresh 1\n5 g later 0\n")
     for name, steps in (("begun_s0", 900), ("long_s0", 10)):  # both under way; only "begun" fits before the end
         (home / "tad-runs" / "jobs" / name).mkdir(parents=True)
         (home / "tad-runs" / "jobs" / name / "progress.json").write_text(json.dumps({"timesteps": steps, "total": 1000}))
     out = _run("queue.sh", "slot1", str(int(time.time()) + 3600), home=home)
     assert out.returncode == 0, out.stderr
-    assert (home / "tad-runs" / "order.txt").read_text().split() == ["begun_s0", "fresh_s0", "fresh_s1", "long_s0"]
+    # the one that ends in time, then the other one under way, then the fresh ones that fit, then the rest
+    assert (home / "tad-runs" / "order.txt").read_text().split() == ["begun_s0", "long_s0", "fresh_s0", "fresh_s1",
+                                                                     "later_s0"]
 
 
 def _carry_home(tmp_path: Path) -> tuple[Path, Path]:

@@ -1,10 +1,11 @@
 #!/bin/bash
 # queue.sh <slot> <end>: one slot of the issue-15 grids. Runs the jobs of queue.txt in its order, one at a time:
 # the first one that is not finished, not claimed by the other slot, and whose estimated time left ends at least
-# MARGIN seconds before <end> (seconds since the epoch: when this session, and likely its machine, ends), a job
-# already under way (one with a progress.json) before any fresh one, so that results land and the carry shrinks. When no
-# job can end in time, the slot starts the first unfinished one anyway rather than stand idle: it runs on only
-# where the machine outlives the session (its checkpoints resume it there), and is lost, as the idle time, where not.
+# MARGIN seconds before <end> (seconds since the epoch: when this session, and likely its machine, ends). A job
+# already under way (one with a progress.json) goes before any fresh one, one that ends in time first, so that a
+# job longer than a session resumes the next and results land and the carry (carry.sh) stays at two jobs. When no
+# job can end in time, the slot starts the first unfinished one anyway rather than stand idle: its checkpoints
+# resume it next session, on this machine or, carried, on a new one.
 slot=$1; end=$2; R=$HOME/tad-runs; MARGIN=${MARGIN:-600}
 log() { echo "[$(date +%H:%M:%S)] $slot: $*"; }
 declare -A said  # the jobs this slot has said it will not start in time (said once)
@@ -29,11 +30,11 @@ print(round($hours * 3600 * (1 - done)))")
     fi
     mkdir -p $R/claims; mkdir $R/claims/$grid-$algo-$seed 2>/dev/null || continue
     if (( in_time )); then log "start $grid $algo s$seed (about $((left / 60)) min)"
-    else log "start $grid $algo s$seed (about $((left / 60)) min, past the session's end: it runs on only if the machine outlives the session)"; fi
+    else log "start $grid $algo s$seed (about $((left / 60)) min, past the session's end: its checkpoints resume it next session)"; fi
     $R/job.sh $grid $algo $seed >> $R/$slot.log 2>&1; log "end $grid $algo s$seed, rc $?"
     return 0
   done < $R/queue.txt
   return 1
 }
-while pick 1 1 || pick 1 || pick 0; do :; done
+while pick 1 1 || pick 0 1 || pick 1 || pick 0; do :; done
 log "nothing left to run"
