@@ -507,6 +507,26 @@ def test_latent_embedding_of_tad_and_recurrent_ppo(tmp_path):
         plots.collect_latents(sac, toy, split="test")
 
 
+def test_latents_of_many_tasks_are_coloured_by_their_one_parameter(tmp_path):
+    import gymnasium as gym
+
+    values, name = plots.scalar_task_values(plots.split_tasks(toy, "test"))
+    np.testing.assert_allclose(values, TEST_SPEEDS)
+    assert name == "speed"
+    assert plots.latent_colours(toy, "test") == {}  # 4 tasks: a legend
+    assert plots.latent_colours("TadHalfCheetahFwdBack-v0", "test") == {}
+    env = gym.make("TadHalfCheetahVel-v0", split="test")
+    goals = [t.params["velocity"] for t in env.unwrapped.task_distribution.tasks("test")]
+    env.close()
+    colours = plots.latent_colours("TadHalfCheetahVel-v0", "test")
+    assert colours["value_name"] == "velocity" and len(goals) == 30
+    np.testing.assert_allclose(colours["values"], goals)
+    z, labels = np.random.default_rng(0).normal(size=(60, 5)), np.repeat(np.arange(30), 2)
+    assert _is_png(plots.plot_latent_embedding(z, labels, tmp_path / "by_goal.png", method="pca", **colours))
+    with pytest.raises(ValueError, match="one number per task"):
+        plots.plot_latent_embedding(z, labels, tmp_path / "bad.png", method="pca", values=colours["values"][:10])
+
+
 def test_real_vs_imagined_frames_of_a_pixel_tad(tmp_path):
     tad = _tiny_tad(pixel_toy())
     real, imagined = plots.imagine_frames(tad, pixel_toy, split="test", task_id=1, context=3, horizon=4)

@@ -9,7 +9,8 @@
 * :func:`height_traces` + :func:`plot_height_vs_time`: the walker's torso height per step in each task (what tells
   walking from lying down on the walker pairs);
 * :func:`collect_latents` + :func:`plot_latent_embedding`: a 2-D t-SNE / PCA of the recurrent state
-  coloured by task (the paper's t-SNE figure). For TAD the state is the world model's ``[h, s]``;
+  coloured by task (the paper's t-SNE figure; past ``MAX_LEGEND_TASKS`` tasks with one parameter, coloured by
+  it on a colour scale). For TAD the state is the world model's ``[h, s]``;
   any recurrent SB3 model works (RecurrentPPO: its LSTM hidden state);
 * :func:`imagine_frames` + :func:`plot_frame_strip` (:mod:`sb3_tad.experiments.frames`, re-exported): a pixel
   TAD run's real frames against the world model's open-loop prediction (posterior on the first ``context`` frames,
@@ -42,6 +43,7 @@ from sb3_tad.experiments.frames import imagine_frames, plot_frame_strip
 from sb3_tad.experiments.mpl import _pyplot, _save
 
 SPEED_TARGET_KEYS = ("a", "velocity", "speed", "goal_velocity")
+MAX_LEGEND_TASKS = 10  # past this many tasks a latent figure colours by the task parameter (when there is one)
 
 
 # ----------------------------------------------------------------------------- learning curves
@@ -121,6 +123,15 @@ def plot_learning_curves(
 
 
 # ----------------------------------------------------------------------------- rollouts per task
+def split_tasks(env: EnvSpec, split: str, env_kwargs: Mapping[str, Any] | None = None) -> list[Any]:
+    """The tasks of ``split``, in task-id order."""
+    probe = make_eval_env(env, split, None, 1, env_kwargs)
+    try:
+        return list(probe.get_attr("task_distribution")[0].tasks(split))
+    finally:
+        probe.close()
+
+
 def _rollout_per_task(
     model: BaseAlgorithm,
     env: EnvSpec,
@@ -138,9 +149,7 @@ def _rollout_per_task(
     ``on_step(step, active_envs, state, infos)`` sees the model's state after each ``predict`` and the
     infos of the step. Returns the split's tasks.
     """
-    probe = make_eval_env(env, split, None, 1, env_kwargs)
-    tasks = probe.get_attr("task_distribution")[0].tasks(split)
-    probe.close()
+    tasks = split_tasks(env, split, env_kwargs)
     venv = make_eval_env(env, split, model.observation_space, len(tasks), env_kwargs, wrapper_class, vec_normalize)
     try:
         for k in range(len(tasks)):
@@ -451,6 +460,29 @@ def embed_2d(latents: np.ndarray, method: str = "tsne", seed: int = 0) -> np.nda
     raise ValueError(f"unknown method {method!r}: expected 'tsne' or 'pca'")
 
 
+def scalar_task_values(tasks: Sequence[Any]) -> tuple[np.ndarray, str] | None:
+    """The one numeric parameter every task has, when the tasks have exactly one (Vel's goal velocity).
+
+    :return: ``(value per task, parameter name)``, or None when the tasks have several parameters or none
+    """
+    keys = {tuple(sorted(t.params)) for t in tasks}
+    if len(keys) != 1 or len(next(iter(keys))) != 1:
+        return None
+    (key,) = next(iter(keys))
+    try:
+        return np.array([float(t.params[key]) for t in tasks]), key
+    except (TypeError, ValueError):
+        return None
+
+
+def latent_colours(env: EnvSpec, split: str, env_kwargs: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """:func:`plot_latent_embedding`'s colouring for ``split``: by the task parameter past ``MAX_LEGEND_TASKS`` tasks
+    that have one (``{"values": ..., "value_name": ...}``), else by task (``{}``)."""
+    tasks = split_tasks(env, split, env_kwargs)
+    by_value = scalar_task_values(tasks) if len(tasks) > MAX_LEGEND_TASKS else None
+    return {"values": by_value[0], "value_name": by_value[1]} if by_value else {}
+
+
 def plot_latent_embedding(
     latents: np.ndarray,
     labels: np.ndarray,
@@ -459,15 +491,32 @@ def plot_latent_embedding(
     method: str = "tsne",
     title: str | None = None,
     seed: int = 0,
+    values: Sequence[float] | None = None,
+    value_name: str = "task parameter",
 ) -> Path:
-    """Scatter of the 2-D embedding of ``latents``, coloured by task."""
+    """Scatter of the 2-D embedding of ``latents``, coloured by task.
+
+    :param values: one number per task (``labels`` indexes it): the points are coloured on a colour scale by their
+        task's value, with a colour bar instead of a legend, which stays readable for many tasks (Vel's 30 goals)
+    :param value_name: the colour bar's label
+    """
+    labels = np.asarray(labels)
+    if values is not None:
+        values = np.asarray(values, dtype=float)
+        if values.ndim != 1 or labels.max() >= len(values):
+            raise ValueError(f"values must hold one number per task: got shape {values.shape} for task labels up to "
+                             f"{labels.max()}")
     xy = embed_2d(latents, method, seed)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5))
-    for k in np.unique(labels):
-        sel = labels == k
-        ax.scatter(xy[sel, 0], xy[sel, 1], s=6, alpha=0.7, label=names[k] if names is not None else f"task {k}")
-    ax.legend(fontsize=8, markerscale=2)
+    if values is not None:
+        points = ax.scatter(xy[:, 0], xy[:, 1], s=6, alpha=0.7, c=values[labels], cmap="viridis")
+        fig.colorbar(points, ax=ax, label=value_name)
+    else:
+        for k in np.unique(labels):
+            sel = labels == k
+            ax.scatter(xy[sel, 0], xy[sel, 1], s=6, alpha=0.7, label=names[k] if names is not None else f"task {k}")
+        ax.legend(fontsize=8, markerscale=2)
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title(title or f"{method.upper()} of the latent, coloured by task")
@@ -509,7 +558,9 @@ def main(argv: Sequence[str] | None = None) -> Path:
     elif args.figure == "latents":
         z, labels, names = collect_latents(model, args.env, args.split, max_steps=args.max_steps,
                                            wrapper_class=kw["wrapper_class"], vec_normalize=kw["vec_normalize"], **common)
-        path = plot_latent_embedding(z, labels, args.out, names, args.method, title=f"{args.algo} on {args.env} ({args.split})")
+        path = plot_latent_embedding(z, labels, args.out, names, args.method,
+                                     title=f"{args.algo} on {args.env} ({args.split})",
+                                     **latent_colours(args.env, args.split, kw["env_kwargs"]))
     else:
         real, imagined = imagine_frames(model, args.env, args.split, args.task_id, **common)
         path = plot_frame_strip(real, imagined, args.out, context=5)

@@ -158,7 +158,9 @@ def write_figures(
         skip = min(10, int(r["final"]["test"]["tasks"][0]["lengths"][0][0]) // 2)
         try:
             z, labels, names = plots.collect_latents(model, env_id, "test", skip=skip, **kw)
-            written.append(plots.plot_latent_embedding(z, labels, out_dir / "figures" / f"latents_{algo}.png", names, title=label))
+            colours = plots.latent_colours(env_id, "test", kw["env_kwargs"])
+            written.append(plots.plot_latent_embedding(z, labels, out_dir / "figures" / f"latents_{algo}.png", names,
+                                                       title=label, **colours))
         except TypeError:
             pass  # a Markov policy has no latent
     return written
