@@ -218,7 +218,6 @@ class SpeedInfoWrapper(_StepInfoWrapper):
         )
 
 
-
 def _info_traces(
     model: BaseAlgorithm,
     env: EnvSpec,
@@ -310,7 +309,7 @@ def speed_against_target(traces: Mapping[str, Mapping[str, Any]], tail: float = 
     rows = [(t["target"], t["speed"][-max(1, int(round(tail * len(t["speed"])))):])
             for t in traces.values() if t.get("target") is not None and len(t["speed"])]
     if not rows:
-        raise ValueError("no task has a target speed (a, velocity, speed or goal_velocity parameter) to plot against")
+        raise ValueError(f"no task has a target speed (a parameter named {' or '.join(SPEED_TARGET_KEYS)}) to plot against")
     return {"target": np.array([r[0] for r in rows], dtype=float), "speed": np.array([r[1].mean() for r in rows]),
             "std": np.array([r[1].std() for r in rows])}
 
