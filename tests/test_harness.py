@@ -451,6 +451,21 @@ def test_plots_cli_draws_a_shipped_agent(tmp_path, figure):
                        "--max-steps", "5", "--out", str(out)]) == out and _is_png(out)
 
 
+def test_harness_figures_of_a_speed_target_task_include_goal_speed(tmp_path):
+    """A grid result on Vel (a target speed per task) draws all three figures; Fwd-Back's (a direction) no goal-speed."""
+    root = Path(__file__).resolve().parents[1]
+    vel = json.loads((root / "results" / "hc_vel_300k" / "results.json").read_text())["jobs"][0]
+    vel = {**vel, "model_path": str(root / "trained" / "TadHalfCheetahVel-v0" / "tad.zip")}
+    written = report.write_figures([vel], tmp_path, {"episode_steps": 20})
+    assert [p.name for p in written] == ["speed_tad.png", "goal_speed_tad.png", "latents_tad.png"]
+    assert all(_is_png(p) for p in written)
+    fwd_back = json.loads((root / "results" / "hc_fwd_back_300k" / "results.json").read_text())["jobs"]
+    fwd_back = {**next(j for j in fwd_back if j["job"]["algo"] == "sac"),
+                "model_path": str(root / "trained" / "TadHalfCheetahFwdBack-v0" / "sac.zip")}
+    written = report.write_figures([fwd_back], tmp_path / "fb", {"episode_steps": 20})
+    assert [p.name for p in written] == ["speed_sac.png"]
+
+
 def test_height_vs_time_per_task(tmp_path):
     model = ConstantSpeed(toy().observation_space)
     traces = plots.height_traces(model, toy, split="test", height_fn=lambda env: 2.0 * env._v)

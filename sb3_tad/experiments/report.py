@@ -128,8 +128,9 @@ def write_outputs(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any
 def write_figures(
     results: Sequence[Mapping[str, Any]], out_dir: Path, env_kwargs: Mapping[str, Any] | None = None
 ) -> list[Path]:
-    """For the first finished seed of each algorithm, on the test split: speed vs time (speed tasks only)
-    and the t-SNE of the recurrent state (recurrent models only), in ``figures/``.
+    """For the first finished seed of each algorithm, on the test split: speed vs time (speed tasks only),
+    settled speed vs target speed (tasks with a target speed only) and the t-SNE of the recurrent state
+    (recurrent models only), in ``figures/``.
 
     :return: the PNGs written
     """
@@ -153,7 +154,10 @@ def write_figures(
                 traces = plots.speed_traces(model, env_id, "test", **kw)
                 written.append(plots.plot_speed_vs_time(traces, out_dir / "figures" / f"speed_{algo}.png", title=label))
             except ValueError:
-                pass  # the env exposes no speed (e.g. Pendulum's "a" is an angle bound)
+                traces = None  # the env exposes no speed (e.g. Pendulum's "a" is an angle bound)
+            if traces is not None and any(key in params for key in plots.SPEED_TARGET_KEYS):
+                written.append(plots.plot_speed_vs_target(traces, out_dir / "figures" / f"goal_speed_{algo}.png",
+                                                          title=label))
         # Drop the steps before the latent has seen rewards (at most half of an episode).
         skip = min(10, int(r["final"]["test"]["tasks"][0]["lengths"][0][0]) // 2)
         try:
