@@ -1,0 +1,30 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 200
+  - - clip_range
+    - 0.2
+  - - ent_coef
+    - 0.0
+  - - env_wrapper
+    - - tad_envs.wrappers.RewardObservationWrapper:
+          include_action: true
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - 0.0003
+  - - n_envs
+    - 4
+  - - n_epochs
+    - 10
+  - - n_steps
+    - 400
+  - - n_timesteps
+    - 300000.0
+  - - normalize
+    - true
+  - - policy
+    - MultiInputLstmPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[128], vf=[128]), lstm_hidden_size=128, enable_critic_lstm=True)
