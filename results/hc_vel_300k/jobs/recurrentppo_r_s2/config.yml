@@ -14,6 +14,8 @@
     - 0.99
   - - learning_rate
     - 0.0003
+  - - monitor_kwargs
+    - override_existing: false
   - - n_envs
     - 4
   - - n_epochs
