@@ -569,3 +569,29 @@ def test_a_just_started_seed_does_not_cut_the_finished_seeds_curves():
     assert n.tolist() == [3, 2, 2]
     np.testing.assert_allclose(mean, [2.0, 11.0, 21.0])  # step 0: (0 + 2 + 4) / 3, the repeated step's first value
     np.testing.assert_allclose(std, [np.std([0.0, 2.0, 4.0]), 1.0, 1.0])
+
+
+def test_final_evaluations_past_the_budget_meet_at_the_budget():
+    """On-policy seeds stop at their own step past the budget (a whole last rollout) and evaluate once more there."""
+    def seed(last: int, final: float) -> list[dict]:
+        return [{"timesteps": 0, "train": 0.0}, {"timesteps": 20, "train": 1.0}, {"timesteps": last, "train": final}]
+
+    seeds = [seed(24, 10.0), seed(28, 20.0), seed(20, 30.0)]  # the third stopped at the budget: two points at 20
+    steps, mean, std, n = plots.seed_mean_curve(seeds, "train", budget=20)
+    assert steps.tolist() == [0, 20] and n.tolist() == [3, 3]
+    np.testing.assert_allclose(mean, [0.0, 20.0])  # the final evaluations, not the periodic ones at 20
+    steps, _, _, n = plots.seed_mean_curve(seeds, "train")  # without the budget each final point stands alone
+    assert steps.tolist() == [0, 20, 24, 28] and n.tolist() == [3, 3, 1, 1]
+
+
+def test_the_report_draws_each_algorithms_final_evaluations_at_its_budget(tmp_path, monkeypatch):
+    drawn = []
+    seed_mean_curve = plots.seed_mean_curve
+    monkeypatch.setattr(plots, "seed_mean_curve", lambda *a: drawn.append(a[2]) or seed_mean_curve(*a))
+    final = {s: {"mean": 1.0, "few_shot_means": []} for s in ("train", "test")}
+    results = [{"job": {"algo": algo, "seed": 0, "n_timesteps": budget}, "final": final,
+                "curve": [{"timesteps": 0, "train": 0.0, "test": 0.0}, {"timesteps": budget + 8, "train": 1.0, "test": 1.0}]}
+               for algo, budget in (("recurrentppo_r", 20), ("sac", 30))]
+    summary = report.summarize(results, ["recurrentppo_r", "sac"], ENV_ID, {"recurrentppo_r": 20, "sac": 30})
+    assert _is_png(report.write_outputs(summary, results, tmp_path)[-1])
+    assert drawn == [20, 30, 20, 30]  # two panels (train, test), one line per algorithm

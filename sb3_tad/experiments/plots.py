@@ -48,7 +48,7 @@ MAX_LEGEND_TASKS = 10  # past this many tasks a latent figure colours by the tas
 
 # ----------------------------------------------------------------------------- learning curves
 def seed_mean_curve(
-    seeds: Sequence[Sequence[Mapping[str, Any]]], split: str
+    seeds: Sequence[Sequence[Mapping[str, Any]]], split: str, budget: int | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Mean and std over seeds of one split's curve at every evaluated step, and how many seeds reached it.
 
@@ -58,13 +58,21 @@ def seed_mean_curve(
 
     :param seeds: one curve per seed (the harness's ``curve.jsonl`` points); empty curves are skipped
     :param split: ``"train"`` or ``"test"``
+    :param budget: the runs' env-step budget, if known: a seed's points at or past it count at the budget, its last
+        one winning. An on-policy run stops past its budget (its last rollout is whole), at a step of its own, and
+        its final evaluation comes after a periodic one at the budget; without this, finished seeds would not
+        share their last step.
     :return: ``(steps, mean, std, n_seeds)``, each of one entry per step, steps ascending
     """
     by_step: dict[int, list[float]] = {}
     for curve in seeds:
         first: dict[int, float] = {}
         for point in curve:
-            first.setdefault(int(point["timesteps"]), float(point[split]))
+            t = int(point["timesteps"])
+            if budget is not None and t >= budget:
+                first[budget] = float(point[split])  # the final evaluation is the seed's last point
+            else:
+                first.setdefault(t, float(point[split]))
         for t, value in first.items():
             by_step.setdefault(t, []).append(value)
     steps = sorted(by_step)
@@ -82,6 +90,7 @@ def plot_learning_curves(
     path: str | os.PathLike,
     splits: Sequence[str] = ("train", "test"),
     title: str | None = None,
+    budget: int | Mapping[str, int] | None = None,
 ) -> Path:
     """Return vs env steps per split, one line per algorithm (mean over seeds, +- std shaded).
 
@@ -92,6 +101,8 @@ def plot_learning_curves(
     :param path: PNG to write
     :param splits: one panel per split
     :param title: figure title
+    :param budget: the runs' env-step budget, or each label's: final evaluations past it are drawn at it
+        (:func:`seed_mean_curve`)
     """
     if not curves:
         raise ValueError("no curves to plot")
@@ -102,7 +113,8 @@ def plot_learning_curves(
             seeds = [c for c in seeds if c]
             if not seeds:
                 continue
-            steps, mean, std, n = seed_mean_curve(seeds, split)
+            label_budget = budget.get(label) if isinstance(budget, Mapping) else budget
+            steps, mean, std, n = seed_mean_curve(seeds, split, label_budget)
             partial = n < len(seeds)
             marker = "o" if len(steps) < 15 else None
             if partial.any():

@@ -116,12 +116,16 @@ def write_outputs(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any
     (out_dir / "results.md").write_text(markdown_table(summary))
     atomic_write_json(out_dir / "results.json", {"summary": summary, "jobs": list(results)})
     curves: dict[str, list[list[dict[str, Any]]]] = {}
+    budgets: dict[str, int] = {}
     for r in results:
         if "error" not in r and r["curve"]:  # a job not yet evaluated has no point to draw
-            curves.setdefault(LABELS.get(r["job"]["algo"], r["job"]["algo"]), []).append(r["curve"])
+            label = LABELS.get(r["job"]["algo"], r["job"]["algo"])
+            curves.setdefault(label, []).append(r["curve"])
+            budgets[label] = int(r["job"]["n_timesteps"])
     written = [out_dir / "results.md", out_dir / "results.json"]
     if curves:
-        written.append(plot_learning_curves(curves, out_dir / "learning_curves.png", title=f"{summary['env_id']} (zero-shot)"))
+        written.append(plot_learning_curves(curves, out_dir / "learning_curves.png",
+                                            title=f"{summary['env_id']} (zero-shot)", budget=budgets))
     return written
 
 
