@@ -66,14 +66,14 @@ def seed_mean_curve(
     """
     by_step: dict[int, list[float]] = {}
     for curve in seeds:
-        first: dict[int, float] = {}
+        value_at: dict[int, float] = {}
         for point in curve:
             t = int(point["timesteps"])
             if budget is not None and t >= budget:
-                first[budget] = float(point[split])  # the final evaluation is the seed's last point
+                value_at[budget] = float(point[split])  # the final evaluation is the seed's last point
             else:
-                first.setdefault(t, float(point[split]))
-        for t, value in first.items():
+                value_at.setdefault(t, float(point[split]))
+        for t, value in value_at.items():
             by_step.setdefault(t, []).append(value)
     steps = sorted(by_step)
     values = [np.asarray(by_step[t]) for t in steps]
