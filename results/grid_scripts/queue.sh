@@ -5,7 +5,7 @@
 # already under way (one with a progress.json) goes before any fresh one, one that ends in time first, so that a
 # job longer than a session resumes the next and results land and the carry (carry.sh) stays at two jobs. When no
 # job can end in time, the slot starts the first unfinished one anyway rather than stand idle: its checkpoints
-# resume it next session, on this machine or, carried, on a new one.
+# resume it next session on this machine (or, after a session cut off mid-way, carried on a new one).
 slot=$1; end=$2; R=$HOME/tad-runs; MARGIN=${MARGIN:-600}
 log() { echo "[$(date +%H:%M:%S)] $slot: $*"; }
 declare -A said  # the jobs this slot has said it will not start in time (said once)

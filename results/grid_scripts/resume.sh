@@ -16,5 +16,5 @@ for slot in slot1 slot2; do
   sleep 2  # the first slot claims first (claims are atomic either way)
 done
 echo "started; the slots end by $(date -d @$end '+%F %H:%M')"
-# the carry of the unfinished jobs' checkpoints to the next machine, every 30 minutes (carry.sh)
+# the carry of the unfinished jobs' checkpoints, every 30 minutes (carry.sh; it outlives a session cut off mid-way)
 pgrep -f "carry.sh every" >/dev/null || { nohup bash $R/carry.sh every 30 >> $R/carry.log 2>&1 & }
