@@ -79,6 +79,45 @@ def test_queue_resumes_the_jobs_under_way_before_fresh_ones_ahead_of_them(tmp_pa
                                                                      "later_s0"]
 
 
+def test_queue_runs_alone_a_job_that_ends_in_time_only_alone(tmp_path):
+    # beside another job, every one runs past the end; "solo" (1 h, half of it alone) ends in time alone
+    home = _queue_home(tmp_path, "5 g long 0\n1 g solo 0\n5 g later 0\n")
+    out = _run("queue.sh", "slot1", str(int(time.time()) + 3600), home=home, ALONE="0.5")
+    assert out.returncode == 0, out.stderr
+    assert (home / "tad-runs" / "order.txt").read_text().split() == ["solo_s0", "long_s0", "later_s0"]
+    assert "start g solo s0 alone" in out.stdout
+    assert not (home / "tad-runs" / "claims" / "solo").exists()  # the other slot may go on once it has ended
+
+
+def test_queue_runs_nothing_alone_beside_a_job_of_the_other_slot(tmp_path):
+    home = _queue_home(tmp_path, "5 g long 0\n1 g solo 0\n")
+    (home / "tad-runs" / "claims").mkdir(parents=True)
+    (home / "tad-runs" / "claims" / "running-slot2").touch()  # slot2 runs a job
+    out = _run("queue.sh", "slot1", str(int(time.time()) + 3600), home=home, ALONE="0.5")
+    assert out.returncode == 0, out.stderr
+    assert (home / "tad-runs" / "order.txt").read_text().split() == ["long_s0", "solo_s0"]  # in order, past the end
+    assert "alone" not in out.stdout
+
+
+def test_queue_waits_while_the_other_slot_runs_alone(tmp_path):
+    home = _queue_home(tmp_path, "0.01 g a 0\n")
+    solo = home / "tad-runs" / "claims" / "solo"
+    solo.parent.mkdir(parents=True)
+    solo.write_text("slot2 g long s0\n")
+    env = {**os.environ, "HOME": str(home), "POLL": "0.1"}
+    slot = subprocess.Popen(["bash", str(home / "tad-runs" / "queue.sh"), "slot1", str(int(time.time()) + 3600)],
+                            env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(1.5)
+        assert not (home / "tad-runs" / "order.txt").exists()  # a job that fits, yet it waits
+        solo.unlink()
+        out, _ = slot.communicate(timeout=60)
+    finally:
+        slot.kill()
+    assert "waiting: slot2 g long s0 runs alone" in out
+    assert (home / "tad-runs" / "order.txt").read_text().split() == ["a_s0"]
+
+
 def _carry_home(tmp_path: Path) -> tuple[Path, Path]:
     runs = tmp_path / "tad-runs"
     runs.mkdir()

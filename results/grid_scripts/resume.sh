@@ -1,8 +1,8 @@
 #!/bin/bash
 # resume.sh <minutes this session has left> | none: start the two slots of queue.sh in the background.
 # With minutes, a slot resumes a job under way first, then prefers fresh jobs that can end before then (a job that
-# ends in the session lands its result in it) and starts another only when none can; with "none" every job is taken
-# in order, the ones under way first.
+# ends in the session lands its result in it), then one that can end in time alone (the other slot then waits), and
+# starts another only when none can; with "none" every job is taken in order, the ones under way first.
 R=$HOME/tad-runs
 if pgrep -f "experiments.grid" >/dev/null; then echo "a grid is running; not starting"; exit 1; fi
 case $1 in
