@@ -204,3 +204,35 @@ def test_carry_deletes_the_branch_once_nothing_is_unfinished(tmp_path):
     branches = subprocess.run(["git", "-C", str(repo), "branch", "--list", "tad-runs-carry"], capture_output=True,
                               text=True, check=True).stdout
     assert branches.strip() == ""
+
+
+def test_carry_outlives_the_branch_in_its_pinned_worktree(tmp_path):
+    home, repo = _carry_home(tmp_path)
+    runs = home / "tad-runs"
+    job = _job(runs, "grid-cheetah", "dreamer_s0", 30000)
+    expected = {k: v for k, v in _tree(job).items() if not k.startswith("ckpt_99.tmp") and k != "progress.json"}
+    saved = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo))
+    assert saved.returncode == 0, saved.stderr
+    carry = subprocess.run(["git", "-C", str(repo), "rev-parse", "tad-runs-carry"], capture_output=True, text=True,
+                           check=True).stdout.strip()
+
+    # a replacement keeps main and the worktrees at their commits, but no other branch
+    subprocess.run(["git", "-C", str(repo), "branch", "-D", "tad-runs-carry"], check=True, capture_output=True)
+    shutil.rmtree(runs / "grid-cheetah")
+    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
+    assert restored.returncode == 0, restored.stderr
+    assert "restored at 30000 steps" in restored.stdout
+    tree = _tree(job)
+    tree.pop("progress.json")
+    assert tree == expected
+    again = subprocess.run(["git", "-C", str(repo), "rev-parse", "tad-runs-carry"], capture_output=True, text=True,
+                           check=True).stdout.strip()
+    assert again == carry
+
+    # once nothing is unfinished the pinned worktree goes with the branch
+    (job / "result.json").write_text("{}")
+    assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
+    assert not (tmp_path / "tad-runs-carry").exists()
+    worktrees = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True, text=True,
+                               check=True).stdout
+    assert "tad-runs-carry" not in worktrees

@@ -5,13 +5,28 @@
 # past step 0 (its checkpoint.json, the folder it points at, curve.jsonl, zoo/, progress.json at the checkpoint),
 # taken beside running jobs (a checkpoint is complete once checkpoint.json points at it). restore: unpacks each
 # carried job whose live folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls
-# it); the queue then resumes them from their checkpoints.
+# it); the queue then resumes them from their checkpoints. The carry's commit is also checked out, detached, in the
+# worktree $PIN: a machine replacement drops every branch but main, while it keeps the worktrees at their commits.
 set -e
-M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry
+M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry; PIN=${CARRY_PIN:-$(dirname $M)/tad-runs-carry}
 GRIDS="grid-fwdback/a grid-fwdback/b grid-cheetah grid-vel grid-walker-wp grid-walker-sw"
 TMP=$(mktemp -d); trap 'rm -rf $TMP' EXIT  # one scratch folder per process, removed however it ends
 field() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$1" "$2"; }  # <json> <key>
 steps() { field "$1" timesteps; }
+
+pin() {  # pin <commit>: check it out in the worktree $PIN, made (again) where it is missing or broken
+  if git -C $PIN rev-parse --is-inside-work-tree >/dev/null 2>&1 && [ "$(git -C $PIN rev-parse --show-toplevel)" = "$(cd $PIN && pwd -P)" ]; then
+    git -C $PIN checkout -q --detach $1
+  else
+    rm -rf $PIN; git -C $M worktree prune; git -C $M worktree add -q --detach $PIN $1
+  fi
+}
+unpin() { [ -e $PIN ] || return 0; git -C $M worktree remove --force $PIN 2>/dev/null || rm -rf $PIN; git -C $M worktree prune; }
+carry_ref() {  # the carry's commit: the branch, else the pinned worktree's (after a replacement); none: nothing
+  if git -C $M rev-parse -q --verify $BRANCH >/dev/null; then git -C $M rev-parse $BRANCH; return; fi
+  git -C $PIN rev-parse -q --verify HEAD 2>/dev/null >/dev/null || return 0
+  case $(git -C $PIN log -1 --format=%s HEAD) in "carry of the unfinished grid jobs"*) git -C $PIN rev-parse HEAD ;; esac
+}
 
 save() {
   local tmp=$TMP/save; rm -rf $tmp; mkdir $tmp
@@ -41,6 +56,7 @@ json.dump({'timesteps': steps, 'total': total}, open(sys.argv[3], 'w'))" $j/prog
   done; done
   if [ -n "$failed" ]; then echo "carry: branch $BRANCH left as it was; run save again"; return 1; fi
   if [ -z "$entries" ]; then
+    unpin
     git -C $M branch -D $BRANCH 2>/dev/null && echo "carry: nothing unfinished; branch $BRANCH deleted" || echo "carry: nothing unfinished"
     return
   fi
@@ -48,18 +64,23 @@ json.dump({'timesteps': steps, 'total': total}, open(sys.argv[3], 'w'))" $j/prog
   tree=$(printf "%s" "$entries" | git -C $M mktree)
   commit=$(printf "carry of the unfinished grid jobs, %s\n\n%s" "$(date '+%F %H:%M')" "$listing" | git -C $M commit-tree $tree)
   git -C $M branch -f $BRANCH $commit
-  printf "carry: %s on branch %s\n%s" "$commit" $BRANCH "$listing"
+  pin $commit
+  printf "carry: %s on branch %s, checked out in %s\n%s" "$commit" $BRANCH $PIN "$listing"
 }
 
 restore() {
   if pgrep -f -- "experiments.grid.*--out $R/" >/dev/null; then echo "carry: a grid runs in $R; not restoring"; exit 1; fi
-  git -C $M rev-parse -q --verify $BRANCH >/dev/null || { echo "carry: no branch $BRANCH; nothing to restore"; return; }
+  local ref; ref=$(carry_ref)
+  [ -n "$ref" ] || { echo "carry: no branch $BRANCH and no carry in $PIN; nothing to restore"; return; }
+  if ! git -C $M rev-parse -q --verify $BRANCH >/dev/null; then
+    git -C $M branch $BRANCH $ref; echo "carry: branch $BRANCH made again from the worktree $PIN ($ref)"
+  fi
   local tmp=$TMP/restore; rm -rf $tmp; mkdir $tmp
   local file g n live carried
-  for file in $(git -C $M ls-tree --name-only $BRANCH); do
+  for file in $(git -C $M ls-tree --name-only $ref); do
     g=${file%+*}; g=${g//+//}; n=${file##*+}; n=${n%.tar.xz}; live=$R/$g/jobs/$n
     rm -rf $tmp/x; mkdir -p $tmp/x
-    git -C $M cat-file blob $BRANCH:$file | tar -C $tmp/x -xJf -
+    git -C $M cat-file blob $ref:$file | tar -C $tmp/x -xJf -
     carried=$(steps $tmp/x/$n/checkpoint.json)
     if [ -f $live/result.json ]; then echo "carry: $g/$n finished here; skipped"; continue; fi
     if [ -f $live/checkpoint.json ] && [ "$(steps $live/checkpoint.json)" -ge $carried ]; then
@@ -76,6 +97,6 @@ case $1 in
   every)  # every <minutes>: save, again and again (a session cut off before its stop keeps the last one)
     [[ $2 =~ ^[0-9]+$ ]] || { echo "usage: carry.sh every <minutes>"; exit 2; }
     while sleep $(( $2 * 60 )); do echo "[$(date +%H:%M:%S)]"; save || true; done ;;
-  show) git -C $M log -1 --format=%B $BRANCH 2>/dev/null || echo "carry: no branch $BRANCH" ;;
+  show) ref=$(carry_ref); [ -n "$ref" ] && git -C $M log -1 --format=%B $ref || echo "carry: no branch $BRANCH, no carry in $PIN" ;;
   *) echo "usage: carry.sh save | restore | every <minutes> | show"; exit 2 ;;
 esac
