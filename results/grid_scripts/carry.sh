@@ -6,7 +6,7 @@
 # taken beside running jobs (a checkpoint is complete once checkpoint.json points at it). restore: unpacks each
 # carried job whose live folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls
 # it); the queue then resumes them from their checkpoints. The carry's commit is also checked out, detached, in the
-# worktree $PIN: a machine replacement drops every branch but main, while it keeps the worktrees at their commits.
+# worktree $PIN: a machine replacement can drop every branch but main, while it keeps the worktrees at their commits.
 set -e
 M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry; PIN=${CARRY_PIN:-$(dirname $M)/tad-runs-carry}
 GRIDS="grid-fwdback/a grid-fwdback/b grid-cheetah grid-vel grid-walker-wp grid-walker-sw"
