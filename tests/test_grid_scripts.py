@@ -23,7 +23,9 @@ pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("gi
 def _run(script: str, *args: str, home: Path, **env: str) -> subprocess.CompletedProcess:
     full_env = {
         **os.environ, "HOME": str(home), "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
-        "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t", **env,
+        "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t",
+        "CARRY_CLONE": str(home / "carry-clone"),  # never the machine's own clone in /tmp
+        **env,
     }
     return subprocess.run(["bash", str(home / "tad-runs" / script), *args], env=full_env, capture_output=True,
                           text=True, timeout=120)
@@ -236,3 +238,48 @@ def test_carry_outlives_the_branch_in_its_pinned_worktree(tmp_path):
     worktrees = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True, text=True,
                                check=True).stdout
     assert "tad-runs-carry" not in worktrees
+
+
+def test_carry_outlives_the_branch_and_the_worktree_in_its_clone_then_in_the_objects(tmp_path):
+    home, repo = _carry_home(tmp_path)
+    runs = home / "tad-runs"
+    job = _job(runs, "grid-walker-sw", "tad_s0", 40000)
+    expected = {k: v for k, v in _tree(job).items() if not k.startswith("ckpt_99.tmp") and k != "progress.json"}
+    assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
+    carry = subprocess.run(["git", "-C", str(repo), "rev-parse", "tad-runs-carry"], capture_output=True, text=True,
+                           check=True).stdout.strip()
+    clone = home / "carry-clone"
+    held = subprocess.run(["git", "-C", str(clone), "rev-parse", "refs/remotes/origin/tad-runs-carry"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    assert held == carry
+
+    # a session cut off mid-way: the branch, the pinned worktree and their objects are gone, the clone is kept
+    subprocess.run(["git", "-C", str(repo), "branch", "-D", "tad-runs-carry"], check=True, capture_output=True)
+    shutil.rmtree(tmp_path / "tad-runs-carry")
+    subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)
+    subprocess.run(["git", "-C", str(repo), "reflog", "expire", "--expire=now", "--all"], check=True)
+    subprocess.run(["git", "-C", str(repo), "gc", "-q", "--prune=now"], check=True)
+    lost = subprocess.run(["git", "-C", str(repo), "cat-file", "-e", carry], capture_output=True)
+    assert lost.returncode != 0
+    shutil.rmtree(runs / "grid-walker-sw")
+    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
+    assert restored.returncode == 0, restored.stderr
+    assert "restored at 40000 steps" in restored.stdout
+    tree = _tree(job)
+    tree.pop("progress.json")
+    assert tree == expected
+
+    # neither the clone: the newest carry commit left in the objects
+    (job / "checkpoint.json").write_text(json.dumps({"folder": "ckpt_40000", "timesteps": 40000, "curve_points": 1}))
+    newer = _job(runs, "grid-cheetah", "dreamer_s0", 50000)
+    time.sleep(1.1)  # the newest carry by its commit time
+    assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
+    subprocess.run(["git", "-C", str(repo), "branch", "-D", "tad-runs-carry"], check=True, capture_output=True)
+    shutil.rmtree(tmp_path / "tad-runs-carry")
+    subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)
+    shutil.rmtree(clone)
+    shutil.rmtree(runs / "grid-cheetah")
+    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
+    assert restored.returncode == 0, restored.stderr
+    assert "grid-cheetah/dreamer_s0 restored at 50000 steps" in restored.stdout
+    assert (newer / "checkpoint.json").exists()

@@ -6,9 +6,13 @@
 # taken beside running jobs (a checkpoint is complete once checkpoint.json points at it). restore: unpacks each
 # carried job whose live folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls
 # it); the queue then resumes them from their checkpoints. The carry's commit is also checked out, detached, in the
-# worktree $PIN: a machine replacement can drop every branch but main, while it keeps the worktrees at their commits.
+# worktree $PIN, and held as a branch of a clone in $CLONE: a machine replacement can drop every branch but main and
+# has kept the worktrees at their commits, but a session cut off mid-way kept neither, only the clones in /tmp with
+# their refs (session 43). Restore takes the first it finds: the branch, the worktree, the clone, else the newest
+# carry commit still in the repository's objects.
 set -e
 M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry; PIN=${CARRY_PIN:-$(dirname $M)/tad-runs-carry}
+CLONE=${CARRY_CLONE:-/tmp/tad-runs-carry-clone}; SUBJECT="carry of the unfinished grid jobs"
 GRIDS="grid-fwdback/a grid-fwdback/b grid-cheetah grid-vel grid-walker-wp grid-walker-sw"
 TMP=$(mktemp -d); trap 'rm -rf $TMP' EXIT  # one scratch folder per process, removed however it ends
 field() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$1" "$2"; }  # <json> <key>
@@ -22,10 +26,25 @@ pin() {  # pin <commit>: check it out in the worktree $PIN, made (again) where i
   fi
 }
 unpin() { [ -e $PIN ] || return 0; git -C $M worktree remove --force $PIN 2>/dev/null || rm -rf $PIN; git -C $M worktree prune; }
-carry_ref() {  # the carry's commit: the branch, else the pinned worktree's (after a replacement); none: nothing
+keep_clone() {  # a fresh clone of $M in $CLONE, whose refs/remotes/origin/$BRANCH is the carry just saved
+  rm -rf $CLONE.new
+  if git clone -q $M $CLONE.new 2>/dev/null && [ "$(git -C $CLONE.new rev-parse -q --verify refs/remotes/origin/$BRANCH)" = "$1" ]; then
+    rm -rf $CLONE; mv $CLONE.new $CLONE
+  else
+    rm -rf $CLONE.new; echo "carry: the clone $CLONE could not be made (the branch and the worktree hold the carry)"
+  fi
+}
+carry_ref() {  # the carry's commit: the branch, the pinned worktree's, the clone's, the newest in the objects; else none
+  local c
   if git -C $M rev-parse -q --verify $BRANCH >/dev/null; then git -C $M rev-parse $BRANCH; return; fi
-  git -C $PIN rev-parse -q --verify HEAD 2>/dev/null >/dev/null || return 0
-  case $(git -C $PIN log -1 --format=%s HEAD) in "carry of the unfinished grid jobs"*) git -C $PIN rev-parse HEAD ;; esac
+  if git -C $PIN rev-parse -q --verify HEAD >/dev/null 2>&1; then
+    case $(git -C $PIN log -1 --format=%s HEAD) in "$SUBJECT"*) git -C $PIN rev-parse HEAD; return ;; esac
+  fi
+  if c=$(git -C $CLONE rev-parse -q --verify refs/remotes/origin/$BRANCH 2>/dev/null); then
+    git -C $M fetch -q $CLONE refs/remotes/origin/$BRANCH && { echo $c; return; }  # its objects, into $M
+  fi
+  git -C $M cat-file --batch-all-objects --batch-check='%(objecttype) %(objectname)' | awk '$1 == "commit" {print $2}' |
+    git -C $M log --no-walk --stdin --format='%ct %H %s' 2>/dev/null | grep -F " $SUBJECT" | sort -n | tail -n 1 | cut -d' ' -f2
 }
 
 save() {
@@ -56,24 +75,24 @@ json.dump({'timesteps': steps, 'total': total}, open(sys.argv[3], 'w'))" $j/prog
   done; done
   if [ -n "$failed" ]; then echo "carry: branch $BRANCH left as it was; run save again"; return 1; fi
   if [ -z "$entries" ]; then
-    unpin
+    unpin; rm -rf $CLONE
     git -C $M branch -D $BRANCH 2>/dev/null && echo "carry: nothing unfinished; branch $BRANCH deleted" || echo "carry: nothing unfinished"
     return
   fi
   local tree commit
   tree=$(printf "%s" "$entries" | git -C $M mktree)
-  commit=$(printf "carry of the unfinished grid jobs, %s\n\n%s" "$(date '+%F %H:%M')" "$listing" | git -C $M commit-tree $tree)
+  commit=$(printf "%s, %s\n\n%s" "$SUBJECT" "$(date '+%F %H:%M')" "$listing" | git -C $M commit-tree $tree)
   git -C $M branch -f $BRANCH $commit
-  pin $commit
-  printf "carry: %s on branch %s, checked out in %s\n%s" "$commit" $BRANCH $PIN "$listing"
+  pin $commit; keep_clone $commit
+  printf "carry: %s on branch %s, checked out in %s, cloned in %s\n%s" "$commit" $BRANCH $PIN $CLONE "$listing"
 }
 
 restore() {
   if pgrep -f -- "experiments.grid.*--out $R/" >/dev/null; then echo "carry: a grid runs in $R; not restoring"; exit 1; fi
   local ref; ref=$(carry_ref)
-  [ -n "$ref" ] || { echo "carry: no branch $BRANCH and no carry in $PIN; nothing to restore"; return; }
+  [ -n "$ref" ] || { echo "carry: no branch $BRANCH and no carry in $PIN, $CLONE or the objects; nothing to restore"; return; }
   if ! git -C $M rev-parse -q --verify $BRANCH >/dev/null; then
-    git -C $M branch $BRANCH $ref; echo "carry: branch $BRANCH made again from the worktree $PIN ($ref)"
+    git -C $M branch $BRANCH $ref; echo "carry: branch $BRANCH made again from $ref ($(git -C $M log -1 --format=%s $ref))"
   fi
   local tmp=$TMP/restore; rm -rf $tmp; mkdir $tmp
   local file g n live carried
@@ -97,6 +116,6 @@ case $1 in
   every)  # every <minutes>: save, again and again (a session cut off before its stop keeps the last one)
     [[ $2 =~ ^[0-9]+$ ]] || { echo "usage: carry.sh every <minutes>"; exit 2; }
     while sleep $(( $2 * 60 )); do echo "[$(date +%H:%M:%S)]"; save || true; done ;;
-  show) ref=$(carry_ref); [ -n "$ref" ] && git -C $M log -1 --format=%B $ref || echo "carry: no branch $BRANCH, no carry in $PIN" ;;
+  show) ref=$(carry_ref); [ -n "$ref" ] && git -C $M log -1 --format=%B $ref || echo "carry: no carry found" ;;
   *) echo "usage: carry.sh save | restore | every <minutes> | show"; exit 2 ;;
 esac
