@@ -144,6 +144,13 @@ def _job(runs: Path, grid: str, name: str, steps: int, *, finished: bool = False
     return job
 
 
+def _land(repo: Path, results: str, name: str) -> None:
+    """What land.sh does for a finished job: its result.json copied under the repository's results/."""
+    landed = repo / "results" / results / "jobs" / name
+    landed.mkdir(parents=True)
+    landed.joinpath("result.json").write_text("{}")
+
+
 def _tree(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
@@ -154,6 +161,7 @@ def test_carry_round_trip_restores_the_checkpoint_and_skips_finished_and_fresh_j
     job = _job(runs, "grid-fwdback/a", "dreamer_s2", 20000)
     _job(runs, "grid-vel", "tad_s0", 0)  # only the step-0 checkpoint: nothing to carry
     _job(runs, "grid-vel", "tad_s1", 10000, finished=True)
+    _land(repo, "hc_vel_300k", "tad_s1")  # finished and landed: nothing to carry
     expected = {k: v for k, v in _tree(job).items() if not k.startswith("ckpt_99.tmp") and k != "progress.json"}
 
     saved = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo))
@@ -201,6 +209,7 @@ def test_carry_deletes_the_branch_once_nothing_is_unfinished(tmp_path):
     job = _job(runs, "grid-vel", "tad_s0", 10000)
     assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
     (job / "result.json").write_text("{}")
+    _land(repo, "hc_vel_300k", "tad_s0")
     done = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo))
     assert done.returncode == 0, done.stderr
     branches = subprocess.run(["git", "-C", str(repo), "branch", "--list", "tad-runs-carry"], capture_output=True,
@@ -231,8 +240,9 @@ def test_carry_outlives_the_branch_in_its_pinned_worktree(tmp_path):
                            check=True).stdout.strip()
     assert again == carry
 
-    # once nothing is unfinished the pinned worktree goes with the branch
+    # once nothing is unfinished (or unlanded) the pinned worktree goes with the branch
     (job / "result.json").write_text("{}")
+    _land(repo, "cheetah_speed_500k", "dreamer_s0")
     assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
     assert not (tmp_path / "tad-runs-carry").exists()
     worktrees = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True, text=True,
@@ -283,3 +293,30 @@ def test_carry_outlives_the_branch_and_the_worktree_in_its_clone_then_in_the_obj
     assert restored.returncode == 0, restored.stderr
     assert "grid-cheetah/dreamer_s0 restored at 50000 steps" in restored.stdout
     assert (newer / "checkpoint.json").exists()
+
+
+def test_carry_keeps_a_finished_job_until_it_is_landed(tmp_path):
+    home, repo = _carry_home(tmp_path)
+    runs = home / "tad-runs"
+    job = _job(runs, "grid-walker-wp", "dreamer_s0", 300000, finished=True)
+    (job / "zoo" / "TadWalkerWalkProstrate-v0.zip").write_bytes(os.urandom(4096))  # the final model
+    (job / "result.json").write_text('{"final": 1}')
+    saved = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo))
+    assert saved.returncode == 0, saved.stderr
+    assert "grid-walker-wp/dreamer_s0 finished, not landed" in saved.stdout
+    final = {k: v for k, v in _tree(job).items() if k in ("result.json", "curve.jsonl") or k.startswith("zoo")}
+
+    # the machine is replaced before land.sh ran: the next one gets the finished run back, for land.sh
+    shutil.rmtree(runs / "grid-walker-wp")
+    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
+    assert restored.returncode == 0, restored.stderr
+    assert "grid-walker-wp/dreamer_s0 restored finished" in restored.stdout
+    assert {k: v for k, v in _tree(job).items() if k in final} == final
+
+    # landed (the same result.json under results/): nothing left to carry
+    landed = repo / "results" / "walker_walk_prostrate_300k" / "jobs" / "dreamer_s0"
+    landed.mkdir(parents=True)
+    shutil.copy(job / "result.json", landed)
+    done = _run("carry.sh", "save", home=home, CARRY_REPO=str(repo))
+    assert done.returncode == 0, done.stderr
+    assert "nothing unfinished or unlanded" in done.stdout

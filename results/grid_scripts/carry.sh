@@ -3,9 +3,11 @@
 # to the next, on the branch tad-runs-carry of /work/main. Its one commit is replaced at each save (no history), so
 # a clone fetches only the current carry. save: one <grid folder>+<job>.tar.xz per unfinished job with a checkpoint
 # past step 0 (its checkpoint.json, the folder it points at, curve.jsonl, zoo/, progress.json at the checkpoint),
-# taken beside running jobs (a checkpoint is complete once checkpoint.json points at it). restore: unpacks each
-# carried job whose live folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls
-# it); the queue then resumes them from their checkpoints. The carry's commit is also checked out, detached, in the
+# taken beside running jobs (a checkpoint is complete once checkpoint.json points at it), and one per finished job
+# whose result.json is not yet landed under results/ (result.json, curve.jsonl, zoo/ with the final model), so a
+# job that ends after a session's stop is not lost with its machine. restore: unpacks each carried job whose live
+# folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls it); the queue then
+# resumes the unfinished ones from their checkpoints and skips the finished ones, for land.sh. The carry's commit is also checked out, detached, in the
 # worktree $PIN, and held as a branch of a clone in $CLONE: a machine replacement can drop every branch but main and
 # has kept the worktrees at their commits, but a session cut off mid-way kept neither, only the clones in /tmp with
 # their refs (session 43). Restore takes the first it finds: the branch, the worktree, the clone, else the newest
@@ -47,12 +49,31 @@ carry_ref() {  # the carry's commit: the branch, the pinned worktree's, the clon
     git -C $M log --no-walk --stdin --format='%ct %H %s' 2>/dev/null | grep -F " $SUBJECT" | sort -n | tail -n 1 | cut -d' ' -f2
 }
 
+landed() {  # landed <grid folder> <job folder>: its result.json is already in results/ (land.sh's folder for the grid)
+  local d
+  case $1 in grid-fwdback/*) d=hc_fwd_back_300k ;; grid-cheetah) d=cheetah_speed_500k ;; grid-vel) d=hc_vel_300k ;;
+    grid-walker-wp) d=walker_walk_prostrate_300k ;; grid-walker-sw) d=walker_stand_walk_300k ;; *) return 1 ;; esac
+  cmp -s $2/result.json $M/results/$d/jobs/$(basename $2)/result.json
+}
+
 save() {
   local tmp=$TMP/save; rm -rf $tmp; mkdir $tmp
-  local entries="" listing="" g j n folder try ok failed=""
+  local entries="" listing="" g j n folder try ok failed="" file
   for g in $GRIDS; do for j in $R/$g/jobs/*; do
-    [ -f $j/checkpoint.json ] && [ ! -f $j/result.json ] || continue
-    n=$(basename $j); ok=""
+    n=$(basename $j); file=${g//\//+}+$n.tar.xz
+    if [ -f $j/result.json ]; then  # finished: carried (result, curve, final model) until land.sh has landed it
+      landed $g $j && continue
+      rm -rf $tmp/stage; mkdir -p $tmp/stage/$n
+      cp -r $j/result.json $j/curve.jsonl $j/zoo $tmp/stage/$n/ ||
+        { echo "carry: $g/$n: its finished run could not be taken"; failed=1; continue; }
+      cp $j/checkpoint.json $j/progress.json $tmp/stage/$n/ 2>/dev/null || true
+      tar -C $tmp/stage -cJf $tmp/$file $n
+      entries+="100644 blob $(git -C $M hash-object -w $tmp/$file)"$'\t'"$file"$'\n'
+      listing+="$g/$n finished, not landed, $(du -k $tmp/$file | cut -f1) KiB"$'\n'
+      continue
+    fi
+    [ -f $j/checkpoint.json ] || continue
+    ok=""
     for try in 1 2 3; do  # a new checkpoint may replace the pointed-at folder while it is copied: take it again
       rm -rf $tmp/stage; mkdir -p $tmp/stage/$n
       cp $j/checkpoint.json $tmp/stage/$n/
@@ -68,7 +89,6 @@ import json, sys
 total = json.load(open(sys.argv[1]))['total']; steps = json.load(open(sys.argv[2]))['timesteps']
 json.dump({'timesteps': steps, 'total': total}, open(sys.argv[3], 'w'))" $j/progress.json $tmp/stage/$n/checkpoint.json \
       $tmp/stage/$n/progress.json
-    local file=${g//\//+}+$n.tar.xz
     tar -C $tmp/stage -cJf $tmp/$file $n
     entries+="100644 blob $(git -C $M hash-object -w $tmp/$file)"$'\t'"$file"$'\n'
     listing+="$g/$n at $(steps $tmp/stage/$n/checkpoint.json) steps, $(du -k $tmp/$file | cut -f1) KiB"$'\n'
@@ -76,7 +96,8 @@ json.dump({'timesteps': steps, 'total': total}, open(sys.argv[3], 'w'))" $j/prog
   if [ -n "$failed" ]; then echo "carry: branch $BRANCH left as it was; run save again"; return 1; fi
   if [ -z "$entries" ]; then
     unpin; rm -rf $CLONE
-    git -C $M branch -D $BRANCH 2>/dev/null && echo "carry: nothing unfinished; branch $BRANCH deleted" || echo "carry: nothing unfinished"
+    git -C $M branch -D $BRANCH 2>/dev/null && echo "carry: nothing unfinished or unlanded; branch $BRANCH deleted" ||
+      echo "carry: nothing unfinished or unlanded"
     return
   fi
   local tree commit
@@ -100,8 +121,11 @@ restore() {
     g=${file%+*}; g=${g//+//}; n=${file##*+}; n=${n%.tar.xz}; live=$R/$g/jobs/$n
     rm -rf $tmp/x; mkdir -p $tmp/x
     git -C $M cat-file blob $ref:$file | tar -C $tmp/x -xJf -
-    carried=$(steps $tmp/x/$n/checkpoint.json)
     if [ -f $live/result.json ]; then echo "carry: $g/$n finished here; skipped"; continue; fi
+    if [ -f $tmp/x/$n/result.json ]; then
+      mkdir -p $R/$g/jobs; rm -rf $live; mv $tmp/x/$n $live; echo "carry: $g/$n restored finished (land it)"; continue
+    fi
+    carried=$(steps $tmp/x/$n/checkpoint.json)
     if [ -f $live/checkpoint.json ] && [ "$(steps $live/checkpoint.json)" -ge $carried ]; then
       echo "carry: $g/$n is at or past the carry here; skipped"; continue
     fi
