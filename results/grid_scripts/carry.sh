@@ -7,11 +7,11 @@
 # whose result.json is not yet landed under results/ (result.json, curve.jsonl, zoo/ with the final model), so a
 # job that ends after a session's stop is not lost with its machine. restore: unpacks each carried job whose live
 # folder is missing, unfinished or behind it, before any grid runs (new_machine.sh calls it); the queue then
-# resumes the unfinished ones from their checkpoints and skips the finished ones, for land.sh. The carry's commit is also checked out, detached, in the
-# worktree $PIN, and held as a branch of a clone in $CLONE: a machine replacement can drop every branch but main and
-# has kept the worktrees at their commits, but a session cut off mid-way kept neither, only the clones in /tmp with
-# their refs (session 43). Restore takes the first it finds: the branch, the worktree, the clone, else the newest
-# carry commit still in the repository's objects.
+# resumes the unfinished ones from their checkpoints and skips the finished ones, for land.sh. The carry's commit is
+# also checked out, detached, in the worktree $PIN, and held as a branch of a clone in $CLONE: a machine replacement
+# can drop every branch but main and has kept the worktrees at their commits, but a session cut off mid-way kept
+# neither, only the clones in /tmp with their refs (session 43). Restore takes the first it finds: the branch, the
+# worktree, the clone, else the newest carry commit still in the repository's objects.
 set -e
 M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry; PIN=${CARRY_PIN:-$(dirname $M)/tad-runs-carry}
 CLONE=${CARRY_CLONE:-/tmp/tad-runs-carry-clone}; SUBJECT="carry of the unfinished grid jobs"
