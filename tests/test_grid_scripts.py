@@ -155,6 +155,16 @@ def _tree(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+def _restores(home: Path, repo: Path, job: Path, expected: dict[str, bytes], steps: int) -> None:
+    """``carry.sh restore`` brings the job back at ``steps``, its files as carried (progress.json aside)."""
+    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
+    assert restored.returncode == 0, restored.stderr
+    assert f"restored at {steps} steps" in restored.stdout
+    tree = _tree(job)
+    tree.pop("progress.json")
+    assert tree == expected
+
+
 def test_carry_round_trip_restores_the_checkpoint_and_skips_finished_and_fresh_jobs(tmp_path):
     home, repo = _carry_home(tmp_path)
     runs = home / "tad-runs"
@@ -230,12 +240,7 @@ def test_carry_outlives_the_branch_in_its_pinned_worktree(tmp_path):
     # a replacement keeps main and the worktrees at their commits, but no other branch
     subprocess.run(["git", "-C", str(repo), "branch", "-D", "tad-runs-carry"], check=True, capture_output=True)
     shutil.rmtree(runs / "grid-cheetah")
-    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
-    assert restored.returncode == 0, restored.stderr
-    assert "restored at 30000 steps" in restored.stdout
-    tree = _tree(job)
-    tree.pop("progress.json")
-    assert tree == expected
+    _restores(home, repo, job, expected, 30000)
     again = subprocess.run(["git", "-C", str(repo), "rev-parse", "tad-runs-carry"], capture_output=True, text=True,
                            check=True).stdout.strip()
     assert again == carry
@@ -272,12 +277,7 @@ def test_carry_outlives_the_branch_and_the_worktree_in_its_clone_then_in_the_obj
     lost = subprocess.run(["git", "-C", str(repo), "cat-file", "-e", carry], capture_output=True)
     assert lost.returncode != 0
     shutil.rmtree(runs / "grid-walker-sw")
-    restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
-    assert restored.returncode == 0, restored.stderr
-    assert "restored at 40000 steps" in restored.stdout
-    tree = _tree(job)
-    tree.pop("progress.json")
-    assert tree == expected
+    _restores(home, repo, job, expected, 40000)
 
     # neither the clone: the newest carry commit left in the objects
     (job / "checkpoint.json").write_text(json.dumps({"folder": "ckpt_40000", "timesteps": 40000, "curve_points": 1}))
