@@ -165,6 +165,13 @@ def _restores(home: Path, repo: Path, job: Path, expected: dict[str, bytes], ste
     assert tree == expected
 
 
+def _lose_branch_and_worktree(repo: Path) -> None:
+    """What a cut-off session lost: the carry's branch and its pinned worktree (the clone and objects aside)."""
+    subprocess.run(["git", "-C", str(repo), "branch", "-D", "tad-runs-carry"], check=True, capture_output=True)
+    shutil.rmtree(repo.parent / "tad-runs-carry")
+    subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)
+
+
 def test_carry_round_trip_restores_the_checkpoint_and_skips_finished_and_fresh_jobs(tmp_path):
     home, repo = _carry_home(tmp_path)
     runs = home / "tad-runs"
@@ -269,9 +276,7 @@ def test_carry_outlives_the_branch_and_the_worktree_in_its_clone_then_in_the_obj
     assert held == carry
 
     # a session cut off mid-way: the branch, the pinned worktree and their objects are gone, the clone is kept
-    subprocess.run(["git", "-C", str(repo), "branch", "-D", "tad-runs-carry"], check=True, capture_output=True)
-    shutil.rmtree(tmp_path / "tad-runs-carry")
-    subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)
+    _lose_branch_and_worktree(repo)
     subprocess.run(["git", "-C", str(repo), "reflog", "expire", "--expire=now", "--all"], check=True)
     subprocess.run(["git", "-C", str(repo), "gc", "-q", "--prune=now"], check=True)
     lost = subprocess.run(["git", "-C", str(repo), "cat-file", "-e", carry], capture_output=True)
@@ -280,13 +285,10 @@ def test_carry_outlives_the_branch_and_the_worktree_in_its_clone_then_in_the_obj
     _restores(home, repo, job, expected, 40000)
 
     # neither the clone: the newest carry commit left in the objects
-    (job / "checkpoint.json").write_text(json.dumps({"folder": "ckpt_40000", "timesteps": 40000, "curve_points": 1}))
     newer = _job(runs, "grid-cheetah", "dreamer_s0", 50000)
     time.sleep(1.1)  # the newest carry by its commit time
     assert _run("carry.sh", "save", home=home, CARRY_REPO=str(repo)).returncode == 0
-    subprocess.run(["git", "-C", str(repo), "branch", "-D", "tad-runs-carry"], check=True, capture_output=True)
-    shutil.rmtree(tmp_path / "tad-runs-carry")
-    subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)
+    _lose_branch_and_worktree(repo)
     shutil.rmtree(clone)
     shutil.rmtree(runs / "grid-cheetah")
     restored = _run("carry.sh", "restore", home=home, CARRY_REPO=str(repo))
