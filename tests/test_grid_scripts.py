@@ -1,4 +1,5 @@
-"""The issue-15 grids' run scripts (``results/grid_scripts/``): the queue's order and the checkpoint carry.
+"""The issue-15 grids' run scripts (``results/grid_scripts/``): the grids' table, the queue's order and the
+checkpoint carry.
 
 They run in a fake ``$HOME`` with a fake ``job.sh`` (the queue) or a throwaway git repository (the carry), so no
 grid trains here.
@@ -29,6 +30,40 @@ def _run(script: str, *args: str, home: Path, **env: str) -> subprocess.Complete
     }
     return subprocess.run(["bash", str(home / "tad-runs" / script), *args], env=full_env, capture_output=True,
                           text=True, timeout=120)
+
+
+def _grid_rows() -> dict[str, list[str]]:
+    lines = (SCRIPTS / "grids.txt").read_text().splitlines()
+    return {row[0]: row for row in (line.split("|") for line in lines if line and not line.startswith("#"))}
+
+
+def test_every_queued_job_belongs_to_a_grid_of_the_table_that_reports_its_algorithm():
+    rows = _grid_rows()
+    assert all(len(row) == 9 for row in rows.values())
+    for line in (SCRIPTS / "queue.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            _, grid, algo, _seed = line.split()[:4]
+            assert algo in rows[grid][7].split(), line  # land.sh's report would leave the job out
+
+
+def test_job_dir_maps_each_grid_to_its_run_folder(tmp_path):
+    runs = tmp_path / "tad-runs"
+    runs.mkdir()
+    for f in ("job.sh", "grids.sh", "grids.txt"):
+        shutil.copy(SCRIPTS / f, runs)
+
+    def job_dir(grid: str, algo: str) -> str:
+        out = _run("job.sh", "--dir", grid, algo, "1", home=tmp_path)
+        assert out.returncode == 0, out.stderr
+        return out.stdout.strip()
+
+    assert job_dir("cheetah", "sac_r") == f"{runs}/grid-cheetah/jobs/sac_r_s1"
+    assert job_dir("walker_sw", "dreamer") == f"{runs}/grid-walker-sw/jobs/dreamer_s1"
+    assert job_dir("fwdback", "dreamer") == f"{runs}/grid-fwdback/a/jobs/dreamer_s1"  # the two halves of Fwd-Back
+    assert job_dir("fwdback", "sac") == f"{runs}/grid-fwdback/b/jobs/sac_s1"
+    unknown = _run("job.sh", "--dir", "cheetha", "tad", "0", home=tmp_path)
+    assert unknown.returncode == 2
+    assert "unknown grid 'cheetha'" in unknown.stderr and "cheetah" in unknown.stderr
 
 
 # A job.sh that "trains" a job by writing its result.json and records the order it ran in.
@@ -123,7 +158,8 @@ def test_queue_waits_while_the_other_slot_runs_alone(tmp_path):
 def _carry_home(tmp_path: Path) -> tuple[Path, Path]:
     runs = tmp_path / "tad-runs"
     runs.mkdir()
-    shutil.copy(SCRIPTS / "carry.sh", runs)
+    for f in ("carry.sh", "grids.sh", "grids.txt"):
+        shutil.copy(SCRIPTS / f, runs)
     repo = tmp_path / "repo"
     subprocess.run(["git", "init", "-q", str(repo)], check=True)
     return tmp_path, repo

@@ -15,7 +15,7 @@
 set -e
 M=${CARRY_REPO:-/work/main}; R=$HOME/tad-runs; BRANCH=tad-runs-carry; PIN=${CARRY_PIN:-$(dirname $M)/tad-runs-carry}
 CLONE=${CARRY_CLONE:-/tmp/tad-runs-carry-clone}; SUBJECT="carry of the unfinished grid jobs"
-GRIDS="grid-fwdback/a grid-fwdback/b grid-cheetah grid-vel grid-walker-wp grid-walker-sw"
+. "$(dirname "${BASH_SOURCE[0]}")/grids.sh"; GRIDS=$(grid_folders)  # the grids' run folders (grids.txt)
 TMP=$(mktemp -d); trap 'rm -rf $TMP' EXIT  # one scratch folder per process, removed however it ends
 field() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$1" "$2"; }  # <json> <key>
 steps() { field "$1" timesteps; }
@@ -50,9 +50,7 @@ carry_ref() {  # the carry's commit: the branch, the pinned worktree's, the clon
 }
 
 landed() {  # landed <grid folder> <job folder>: its result.json is already in results/ (land.sh's folder for the grid)
-  local d
-  case $1 in grid-fwdback/*) d=hc_fwd_back_300k ;; grid-cheetah) d=cheetah_speed_500k ;; grid-vel) d=hc_vel_300k ;;
-    grid-walker-wp) d=walker_walk_prostrate_300k ;; grid-walker-sw) d=walker_stand_walk_300k ;; *) return 1 ;; esac
+  local d; d=$(grid_results $1) || return 1
   cmp -s $2/result.json $M/results/$d/jobs/$(basename $2)/result.json
 }
 

@@ -1,22 +1,14 @@
 #!/bin/bash
-# land.sh fwdback|cheetah|vel|walker_wp|walker_sw: the report (--report-only --no-figures) over the live run folders, copied into results/.
+# land.sh <grid> (a name of grids.txt): the report (--report-only --no-figures) over the live run folders, copied into results/.
 # Landed finished jobs missing from the live folders are reported from their landed copy.
 set -e
 shopt -s nullglob  # an empty jobs folder (a first landing) loops over nothing
 M=/work/main; PY=$M/.venv/bin/python; R=$HOME/tad-runs
-case $1 in
-  fwdback) dest=$M/results/hc_fwd_back_300k; env=TadHalfCheetahFwdBack-v0; live="$R/grid-fwdback/a/jobs $R/grid-fwdback/b/jobs"
-           args="--algos tad tad_sc dreamer sac recurrentppo_r -n 300000" ;;
-  cheetah) dest=$M/results/cheetah_speed_500k; env=TadCheetahSpeed-v0; live="$R/grid-cheetah/jobs"
-           args="--algos tad tad_sc dreamer sac sac_r planet" ;;
-  vel)     dest=$M/results/hc_vel_300k; env=TadHalfCheetahVel-v0; live="$R/grid-vel/jobs"
-           args="--algos tad tad_param dreamer recurrentppo_r" ;;
-  walker_wp) dest=$M/results/walker_walk_prostrate_300k; env=TadWalkerWalkProstrate-v0; live="$R/grid-walker-wp/jobs"
-           args="--algos tad dreamer sac" ;;
-  walker_sw) dest=$M/results/walker_stand_walk_300k; env=TadWalkerStandWalk-v0; live="$R/grid-walker-sw/jobs"
-           args="--algos tad dreamer sac" ;;
-  *) echo "usage: land.sh fwdback|cheetah|vel|walker_wp|walker_sw"; exit 2 ;;
-esac
+. "$(dirname "${BASH_SOURCE[0]}")/grids.sh"
+[ $# = 1 ] || { echo "usage: land.sh $(grid_names | tr ' ' '|')"; exit 2; }
+grid "$1"
+dest=$M/results/$results; live=""; for f in $folders; do live+=" $R/$f/jobs"; done
+args="--algos $algos $budget"
 tmp=$R/land-$1; rm -rf $tmp; mkdir -p $tmp/jobs $dest/jobs
 for d in $live; do for j in $d/*; do [ -d $j ] && ln -s $j $tmp/jobs/; done; done
 for j in $dest/jobs/*; do n=$(basename $j); [ -e $tmp/jobs/$n ] || { [ -f $j/result.json ] && cp -r $j $tmp/jobs/; }; done
