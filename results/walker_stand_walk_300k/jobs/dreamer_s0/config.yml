@@ -17,6 +17,8 @@
     - 0.0006
   - - learning_starts
     - 2500
+  - - monitor_kwargs
+    - override_existing: false
   - - n_timesteps
     - 300000.0
   - - policy
